@@ -1,0 +1,15 @@
+"""The plant simulator: turret physics, the driver's current loop, sensors, ship motion.
+
+Its physics is callable directly for fast offline studies (:class:`TurretPlant`, stepped
+in simulated time); the device-level simulator that plays encoder, gyro and driver on a
+bus is built on the same objects.
+"""
+
+from .axis import AxisPlant, AxisState
+from .motor import MotorModel, discretize
+from .sensors import Encoder, Gyro
+from .ship import ShipMotion, sea_state_parameters
+from .turret import TurretPlant
+
+__all__ = ["AxisPlant", "AxisState", "Encoder", "Gyro", "MotorModel", "ShipMotion",
+           "TurretPlant", "discretize", "sea_state_parameters"]

@@ -1,0 +1,146 @@
+"""One turret axis: driver (current loop or voltage mode), motor, gear, load, friction.
+
+The linear part (motor + reflected load + viscous friction) advances with the exact
+zero-order-hold matrices of :mod:`plantsim.motor`; per integration step the nonlinear
+parts are applied with their value at the start of the step:
+
+* driver: in ``current`` mode a PI current loop at the physics rate, its output limited
+  to the bridge voltage (PWM saturation) with conditional-integration anti-windup, its
+  reference limited to the current limit; in ``voltage`` mode the commanded voltage,
+  limited to the bridge voltage.
+* Coulomb friction (load side, reflected ``/N``): opposes motion; at rest it holds the
+  axis (stiction) while the driving torque is within it; a step that would reverse the
+  rate stops the axis at zero instead (friction does not drive).
+* unbalance torque ``τu·cos(angle)`` (elevation) and the base's angular acceleration
+  about the axis: ``(J_motor + J_load/N)·α_base`` at the motor shaft.
+
+``limits=False`` removes the voltage and current limits (the paper's simulations).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from turretd.config.schema import DriverConfig, MechanicsConfig, MotorConfig
+
+from .motor import MotorModel, discretize
+
+VOLTAGE = 0
+CURRENT = 1
+
+
+@dataclass(frozen=True)
+class AxisState:
+    """Snapshot of an axis, load side, relative to the base."""
+
+    position_rad: float
+    rate_rad_s: float
+    current_a: float
+    voltage_v: float
+
+
+class AxisPlant:
+    """Physics of one axis. ``advance(mode, command, n_steps, base_accel)``."""
+
+    def __init__(self, motor: MotorConfig, mech: MechanicsConfig, driver: DriverConfig,
+                 physics_dt_s: float, limits: bool = True):
+        self.model = MotorModel.from_config(motor, mech)
+        self.dt = physics_dt_s
+        m = self.model
+        n = mech.gear_ratio
+        self.gear_ratio = n
+        a, b = m.matrices()
+        ad, bd = discretize(a, b, physics_dt_s)
+        self._ad = tuple(float(v) for v in ad.ravel())
+        self._bd = tuple(float(v) for v in bd.ravel())
+        # Electrical update with the rotor held still (stiction): di/dt = (u − R·i)/L.
+        es = math.exp(-m.resistance_ohm / m.inductance_h * physics_dt_s)
+        self._stuck = (es, (1.0 - es) / m.resistance_ohm)
+        self.coulomb_motor_n_m = mech.coulomb_friction_n_m / n
+        self.unbalance_motor_n_m = mech.unbalance_torque_n_m / n
+        self.base_inertia_kg_m2 = motor.inertia_kg_m2 + mech.load_inertia_kg_m2 / n
+        self.voltage_limit_v = driver.voltage_limit_v if limits else math.inf
+        self.current_limit_a = driver.current_limit_a if limits else math.inf
+        wc = 2.0 * math.pi * driver.current_loop_bandwidth_hz
+        self.current_kp = driver.current_kp_v_a if driver.current_kp_v_a is not None else m.inductance_h * wc
+        self.current_ki = driver.current_ki_v_a_s if driver.current_ki_v_a_s is not None else m.resistance_ohm * wc
+        self.reset()
+
+    def reset(self, position_rad: float = 0.0) -> None:
+        self.i = 0.0
+        self.w = 0.0
+        self.th = position_rad * self.gear_ratio
+        self.v = 0.0
+        self._xi = 0.0  # current-loop integrator [V]
+
+    @property
+    def position_rad(self) -> float:
+        """Load angle relative to the base [rad]."""
+        return self.th / self.gear_ratio
+
+    @property
+    def rate_rad_s(self) -> float:
+        """Load rate relative to the base [rad/s]."""
+        return self.w / self.gear_ratio
+
+    def state(self) -> AxisState:
+        return AxisState(self.position_rad, self.rate_rad_s, self.i, self.v)
+
+    def advance(self, mode: int, command: float, n_steps: int, base_accel_rad_s2: float = 0.0) -> None:
+        """Advance ``n_steps`` integration steps holding ``command`` (V or A) constant."""
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = self._ad
+        bu0, bt0, bu1, bt1, bu2, bt2 = self._bd
+        es, eb = self._stuck
+        vmax = self.voltage_limit_v
+        fc = self.coulomb_motor_n_m
+        tu = self.unbalance_motor_n_m
+        kt = self.model.torque_constant_n_m_a
+        n = self.gear_ratio
+        tau_base = self.base_inertia_kg_m2 * base_accel_rad_s2
+        i, w, th, v, xi = self.i, self.w, self.th, self.v, self._xi
+        current_mode = mode == CURRENT
+        if current_mode:
+            ilim = self.current_limit_a
+            iref = ilim if command > ilim else (-ilim if command < -ilim else command)
+            kp, kidt = self.current_kp, self.current_ki * self.dt
+        else:
+            v = vmax if command > vmax else (-vmax if command < -vmax else command)
+        for _ in range(n_steps):
+            if current_mode:
+                e = iref - i
+                xi_new = xi + kidt * e
+                v = kp * e + xi_new
+                if v > vmax:
+                    v = vmax
+                    if e <= 0.0:
+                        xi = xi_new
+                elif v < -vmax:
+                    v = -vmax
+                    if e >= 0.0:
+                        xi = xi_new
+                else:
+                    xi = xi_new
+            tau = tau_base + (tu * math.cos(th / n) if tu else 0.0)
+            if fc:
+                if w > 0.0:
+                    tau += fc
+                elif w < 0.0:
+                    tau -= fc
+                else:
+                    drive = kt * i - tau
+                    if -fc <= drive <= fc:
+                        i = es * i + eb * v  # held by stiction
+                        continue
+                    tau += fc if drive > 0.0 else -fc
+                w_old = w
+                i, w, th = (a00 * i + a01 * w + bu0 * v + bt0 * tau,
+                            a10 * i + a11 * w + bu1 * v + bt1 * tau,
+                            th + a20 * i + a21 * w + bu2 * v + bt2 * tau)
+                if w * w_old < 0.0:
+                    w = 0.0
+            else:
+                i, w, th = (a00 * i + a01 * w + bu0 * v + bt0 * tau,
+                            a10 * i + a11 * w + bu1 * v + bt1 * tau,
+                            th + a20 * i + a21 * w + bu2 * v + bt2 * tau)
+        self.i, self.w, self.th, self.v, self._xi = i, w, th, v, xi

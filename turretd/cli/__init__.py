@@ -1,0 +1,1 @@
+"""The ``turretd`` command line."""

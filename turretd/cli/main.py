@@ -1,0 +1,50 @@
+"""Entry point of the ``turretd`` command."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from .. import __version__
+from ..errors import TurretdError
+
+
+class _Group(click.Group):
+    """Turns turretd's own errors into one clear line and exit status 2."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except TurretdError as err:
+            click.echo(f"turretd: error: {err}", err=True)
+            sys.exit(2)
+        except ValueError as err:
+            click.echo(f"turretd: error: {err}", err=True)
+            sys.exit(2)
+
+
+@click.group(cls=_Group)
+@click.version_option(__version__, prog_name="turretd")
+def cli() -> None:
+    """turretd: control daemon and simulator for ship-borne electro-optical turrets."""
+
+
+def _register() -> None:
+    from .paper import paper_cmd
+    from .presets import presets_cmd
+    from .step import step_cmd
+    cli.add_command(step_cmd)
+    cli.add_command(paper_cmd)
+    cli.add_command(presets_cmd)
+
+
+_register()
+
+
+def main() -> None:
+    cli(prog_name="turretd")
+
+
+if __name__ == "__main__":
+    main()

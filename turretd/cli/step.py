@@ -1,0 +1,62 @@
+"""``turretd step``: one step test, offline in simulated time."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from ..config.load import load_turret
+from ..control.build import ControllerChoice
+from ..report import metrics_table, plot_result, result_json, write_csv
+from ..steptest import StepSpec, run_step
+from .options import ANGLE, DURATION, controller_options
+
+
+def _axes(cfg, axis: str | None) -> tuple[str, ...]:
+    if axis is None:
+        return (next(iter(cfg.axes)),)
+    if axis == "all":
+        return tuple(cfg.axes)
+    if axis not in cfg.axes:
+        raise click.BadParameter(f"turret {cfg.name!r} has no axis {axis!r}; it has "
+                                 f"{', '.join(cfg.axes)} (or 'all')", param_hint="--axis")
+    return (axis,)
+
+
+@click.command("step")
+@click.option("--offline", is_flag=True, help="simulate plant and controller in this process")
+@controller_options
+@click.option("--amplitude", type=ANGLE, default="1rad", show_default=True,
+              help="step size: rad, mrad, deg (e.g. 5deg)")
+@click.option("--duration", type=DURATION, default="30s", show_default=True, help="run length")
+@click.option("--settling-band", "settling_band", type=click.FloatRange(0, 1, min_open=True, max_open=True),
+              default=0.02, show_default=True, help="settling band, fraction of the step")
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object on stdout")
+@click.option("--plot", "plot", type=click.Path(dir_okay=False), default=None, help="save a PNG plot")
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None, help="save the traces")
+@click.pass_obj
+def step_cmd(obj, offline, turret, axis, motor, structure, controller, kp, ki, kd, period,
+             no_limits, sea_state, seed, amplitude, duration, settling_band, as_json, plot, csv_path):
+    """Run a step test and print its metrics.
+
+    With --structure paper the position controller's output is the armature voltage and the
+    position is the load angle in rad (the motor angle on the paper-bare turret); the
+    reference steps at t = 0.
+    """
+    if not offline:
+        raise click.UsageError("only --offline step tests exist so far: the daemon is not built yet")
+    from ..overrides import with_overrides
+    cfg = with_overrides(load_turret(turret), motor=motor, period_s=period, sea_state=sea_state, seed=seed)
+    spec = StepSpec(amplitude, duration, _axes(cfg, axis), settling_band)
+    choice = ControllerChoice(structure=structure, controller=controller, kp=kp, ki=ki, kd=kd,
+                              limits=not no_limits)
+    result = run_step(cfg, spec, choice)
+    if csv_path:
+        write_csv(result, csv_path)
+    if plot:
+        plot_result(result, plot)
+    if as_json:
+        click.echo(json.dumps(result_json(result)))
+    else:
+        click.echo(metrics_table(result))

@@ -1,0 +1,110 @@
+"""Loading configuration files, with errors that name the key path.
+
+Presets live in the repository's ``configs/`` directory (or ``$TURRETD_CONFIG_DIR``):
+``configs/motors/<name>.toml`` and ``configs/turrets/<name>.toml``. An axis may name its
+motor (``motor = "A"``) or give it inline.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import msgspec
+
+from ..errors import ConfigError
+from .schema import MotorConfig, TurretConfig
+
+_PATH = re.compile(r"at `\$(.*)`")
+
+
+def config_dir() -> Path:
+    """Directory holding the presets."""
+    env = os.environ.get("TURRETD_CONFIG_DIR")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2] / "configs"
+
+
+def available_presets(kind: str) -> list[str]:
+    """Names of the presets of one kind (``"motors"``, ``"turrets"``, ``"paper"``)."""
+    d = config_dir() / kind
+    return sorted(p.stem for p in d.glob("*.toml")) if d.is_dir() else []
+
+
+def _key_path(message: str) -> tuple[str, str]:
+    m = _PATH.search(message)
+    if not m:
+        return "(root)", message
+    path = m.group(1).lstrip(".")
+    path = re.sub(r"\[\"?([^\]\"]+)\"?\]", r".\1", path).lstrip(".") or "(root)"
+    reason = message[: m.start()].rstrip(" -")
+    return path, reason
+
+
+def decode(data: bytes, type_: type, source: str, prefix: str = ""):
+    """Decode TOML ``data`` into ``type_``; raise ConfigError naming the key path."""
+    try:
+        return msgspec.toml.decode(data, type=type_)
+    except msgspec.ValidationError as err:
+        path, reason = _key_path(str(err))
+        full = f"{prefix}.{path}" if prefix and path != "(root)" else (prefix or path)
+        raise ConfigError(full, reason, source) from err
+    except msgspec.DecodeError as err:
+        raise ConfigError("(file)", f"not valid TOML: {err}", source) from err
+
+
+def _read(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as err:
+        raise ConfigError("(file)", f"cannot read: {err.strerror}", str(path)) from err
+
+
+def load_motor(name: str, key_path: str = "motor") -> MotorConfig:
+    """The motor preset ``configs/motors/<name>.toml``."""
+    path = config_dir() / "motors" / f"{name}.toml"
+    if not path.is_file():
+        raise ConfigError(key_path, f"unknown motor preset {name!r}; available: "
+                                    f"{', '.join(available_presets('motors')) or 'none'}")
+    return decode(_read(path), MotorConfig, str(path))
+
+
+def _resolve(cfg: TurretConfig, source: str) -> TurretConfig:
+    if not cfg.axes:
+        raise ConfigError("axes", "a turret needs at least one axis", source)
+    axes = {}
+    for name, axis in cfg.axes.items():
+        if isinstance(axis.motor, str):
+            axis = msgspec.structs.replace(axis, motor=load_motor(axis.motor, f"axes.{name}.motor"))
+        axes[name] = axis
+    steps = cfg.physics_rate_hz * cfg.period_s
+    if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+        raise ConfigError("physics_rate_hz", f"must be a whole multiple of the control rate "
+                                             f"1/period_s = {1 / cfg.period_s:g} Hz", source)
+    for name, axis in axes.items():
+        a = axis.control.adaptive
+        if a.kp_min_ratio > a.kp_max_ratio:
+            raise ConfigError(f"axes.{name}.control.adaptive.kp_min_ratio",
+                              f"{a.kp_min_ratio} exceeds kp_max_ratio {a.kp_max_ratio}", source)
+    return msgspec.structs.replace(cfg, axes=axes)
+
+
+def load_turret_file(path: str | Path) -> TurretConfig:
+    """A turret configuration from a TOML file, motors resolved."""
+    path = Path(path)
+    cfg = decode(_read(path), TurretConfig, str(path))
+    return _resolve(cfg, str(path))
+
+
+def load_turret(name_or_path: str) -> TurretConfig:
+    """A turret preset by name (``geared-50kg``) or a path to a TOML file."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        return load_turret_file(p)
+    path = config_dir() / "turrets" / f"{name_or_path}.toml"
+    if not path.is_file():
+        raise ConfigError("turret", f"unknown turret preset {name_or_path!r}; available: "
+                                    f"{', '.join(available_presets('turrets')) or 'none'}")
+    return load_turret_file(path)

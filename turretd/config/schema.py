@@ -1,0 +1,182 @@
+"""The configuration schema: every field typed, with its unit in the name, a default where
+one is sensible, a range check and a description.
+
+Files are TOML; decoding rejects unknown keys, wrong types and out-of-range values with
+the dotted key path (see :mod:`turretd.config.load`). The same structs parameterise the
+simulator (:mod:`plantsim`) and the controllers (:mod:`turretd.control`).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from msgspec import Meta, Struct
+
+
+def _f(lo: float | None = None, hi: float | None = None, *, gt: float | None = None,
+       lt: float | None = None, desc: str = "") -> object:
+    kw = {k: v for k, v in dict(ge=lo, le=hi, gt=gt, lt=lt).items() if v is not None}
+    return Annotated[float, Meta(description=desc, **kw)]
+
+
+class _Base(Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    pass
+
+
+class MotorConfig(_Base, kw_only=True):
+    """Armature-controlled DC motor (paper eq. 14, Tables 1 and 4)."""
+
+    name: str = ""
+    resistance_ohm: _f(gt=0, desc="armature resistance R [Ω]")
+    back_emf_v_s_rad: _f(gt=0, desc="back-EMF constant ke [V·s/rad]")
+    inertia_kg_m2: _f(gt=0, desc="rotor inertia J [kg·m²]")
+    inductance_h: _f(gt=0, desc="armature inductance L [H]")
+    damping_n_m_s_rad: _f(0, desc="viscous damping of the rotor B [N·m·s/rad]") = 0.0
+    torque_constant_n_m_a: _f(gt=0, desc="torque constant Kt [N·m/A]")
+
+
+class MechanicsConfig(_Base, kw_only=True):
+    """Gear and load of one axis; torques and inertia on the load side of the gear."""
+
+    gear_ratio: _f(1, desc="motor turns per load turn N (1 = direct drive)") = 1.0
+    load_inertia_kg_m2: _f(0, desc="load inertia about the axis, load side [kg·m²]") = 0.0
+    coulomb_friction_n_m: _f(0, desc="Coulomb friction torque, load side [N·m]") = 0.0
+    viscous_friction_n_m_s_rad: _f(0, desc="viscous friction, load side [N·m·s/rad]") = 0.0
+    unbalance_torque_n_m: _f(
+        0, desc="gravity torque of the load's mass offset with the axis at 0 rad [N·m]; "
+                "varies as cos(angle); elevation axes") = 0.0
+
+
+class DriverConfig(_Base, kw_only=True):
+    """Motor driver: PWM bridge with a PI current loop (current mode) or direct voltage."""
+
+    voltage_limit_v: _f(gt=0, desc="bridge voltage limit, |u| <= this [V]") = 24.0
+    current_limit_a: _f(gt=0, desc="current command limit in current mode [A]") = 3.0
+    current_loop_bandwidth_hz: _f(gt=0, desc="current loop design bandwidth [Hz]") = 1000.0
+    current_kp_v_a: _f(0, desc="current loop P gain [V/A]; default L·ωc") | None = None
+    current_ki_v_a_s: _f(0, desc="current loop I gain [V/(A·s)]; default R·ωc") | None = None
+
+
+class EncoderConfig(_Base, kw_only=True):
+    """Absolute position encoder on the load side of the axis."""
+
+    resolution_bits: Annotated[int, Meta(ge=0, le=32, description="bits per turn; 0 = ideal")] = 0
+    latency_s: _f(0, 0.1, desc="age of a reading when it is taken [s]") = 0.0
+    noise_std_rad: _f(0, desc="white reading noise, standard deviation [rad]") = 0.0
+
+
+class GyroConfig(_Base, kw_only=True):
+    """MEMS rate gyro on the load, measuring inertial rate about the axis."""
+
+    noise_density_rad_s_rthz: _f(0, desc="rate noise density [rad/s/√Hz]") = 0.0
+    bias_rad_s: _f(desc="initial bias [rad/s]") = 0.0
+    bias_random_walk_rad_s_rts: _f(0, desc="bias random walk [rad/s per √s]") = 0.0
+    bandwidth_hz: _f(gt=0, desc="first-order output bandwidth [Hz]; none = unfiltered") | None = None
+
+
+class KalmanConfig(_Base, kw_only=True):
+    """Constant-velocity Kalman predictor noise (see turretd.control.kalman)."""
+
+    process_psd: _f(gt=0, desc="spectral density of the white second derivative [unit²/s³]")
+    measurement_std: _f(gt=0, desc="measurement noise standard deviation [unit]")
+
+
+class GainsConfig(_Base, kw_only=True):
+    """Position law gains in the paper's form: kP, kI = T/TI (per sample), kD = TD [s].
+
+    kP is in output units per rad: V/rad in the paper structure, (rad/s)/rad in the cascade.
+    """
+
+    kp: _f(gt=0, desc="proportional gain kP [output/rad]")
+    ki: _f(0, desc="integral gain kI = T/TI, per sample") = 0.0
+    kd: _f(0, desc="derivative time kD = TD [s] (PID only)") = 0.0
+    output_limit: _f(gt=0, desc="output limit [V or rad/s]; default: the driver voltage "
+                               "limit (paper) or the axis rate limit (cascade)") | None = None
+    anti_windup: bool = True
+
+
+class AdaptiveConfig(_Base, kw_only=True):
+    """Adaptive kP (paper section 2) and its guards; ratios are of the configured kP."""
+
+    rate_kalman: KalmanConfig
+    min_signal_rad: _f(0, desc="adapt only while |F| >= this [rad]") = 1e-3
+    freeze_band_rad: _f(0, desc="hold kP while |error| < this [rad]") = 1e-3
+    kp_min_ratio: _f(gt=0, desc="lowest kP, as a multiple of kP") = 0.2
+    kp_max_ratio: _f(gt=0, desc="highest kP, as a multiple of kP") = 5.0
+    kp_rate_max_ratio_per_s: _f(gt=0, desc="fastest change of kP, multiples of kP per s") = 20.0
+    freeze_on_saturation: bool = True
+
+
+class RateLoopConfig(_Base, kw_only=True):
+    """PI loop on the gyro rate (cascade structure only)."""
+
+    bandwidth_hz: _f(gt=0, desc="design bandwidth used when gains are not given [Hz]") = 20.0
+    kp_a_per_rad_s: _f(0, desc="P gain [A/(rad/s)]; default J·ωr/(N·Kt)") | None = None
+    ki_a_per_rad: _f(0, desc="I gain [A/rad]; default kp·ωr/4") | None = None
+    rate_limit_rad_s: _f(gt=0, desc="rate command limit [rad/s]; default 90 % of the "
+                                   "no-load speed at the voltage limit") | None = None
+
+
+class ControlConfig(_Base, kw_only=True):
+    """Controller of one axis."""
+
+    structure: Literal["paper", "cascade"] = "cascade"
+    controller: Literal["pid", "kalman-pi", "adaptive", "adaptive-literal"] = "kalman-pi"
+    feedback_alpha: _f(0, lt=1, desc="feedback filter α of eq. 24; 0 = off") = 0.0
+    paper: GainsConfig
+    cascade: GainsConfig
+    kalman: KalmanConfig
+    adaptive: AdaptiveConfig
+    rate: RateLoopConfig = RateLoopConfig()
+
+
+class AxisConfig(_Base, kw_only=True):
+    """One axis: motor, mechanics, driver, sensors, controller."""
+
+    kind: Literal["azimuth", "elevation"]
+    motor: str | MotorConfig
+    mechanics: MechanicsConfig = MechanicsConfig()
+    driver: DriverConfig = DriverConfig()
+    encoder: EncoderConfig = EncoderConfig()
+    gyro: GyroConfig = GyroConfig()
+    control: ControlConfig
+
+
+class ShipConfig(_Base, kw_only=True):
+    """Ship motion under the turret (see plantsim.ship for the model and its sources)."""
+
+    sea_state: _f(0, 9, desc="WMO sea state code; fractions interpolate (5.5 = '5-6')")
+    speed_kn: _f(0, 60, desc="ship speed [kn]") = 0.0
+    heading_deg: _f(-360, 360, desc="wave heading relative to the bow, 180 = head seas") = 135.0
+    coupling: Literal["base", "measurement"] = "base"
+    components: Annotated[int, Meta(ge=1, le=500, description="wave components")] = 40
+
+
+class TurretConfig(_Base, kw_only=True):
+    """A whole turret: its axes (by name), loop timing, ship motion and random seed."""
+
+    name: str
+    description: str = ""
+    period_s: _f(gt=0, hi=0.1, desc="control loop period T [s]") = 1e-3
+    physics_rate_hz: _f(gt=0, hi=1e6, desc="physics integration rate [Hz]") = 10_000.0
+    seed: Annotated[int, Meta(ge=0, description="seed of every random process")] = 0
+    axes: dict[str, AxisConfig]
+    ship: ShipConfig | None = None
+
+
+class InterpretationConfig(_Base, kw_only=True):
+    """How the paper's unstated settings are read (``turretd paper --interpretation``)."""
+
+    name: str
+    description: str = ""
+    turret: str = "paper-bare"
+    period_s: _f(gt=0, hi=0.1, desc="sample time T [s] (the paper does not state it)") = 1e-3
+    amplitude_rad: _f(gt=0, desc="step size in motor angle [rad] (not stated)") = 1.0
+    duration_s: _f(gt=0, desc="length of each run [s]") = 40.0
+    limits: bool = False
+    settling_band: _f(gt=0, lt=1, desc="settling band, fraction of the step (not stated)") = 0.02
+    feedback_alpha: _f(0, lt=1, desc="eq. 24 filter α for the adaptive runs (not stated)") = 0.0
+    noise_sea_state: _f(0, 9, desc="simulation 3: sea state of the ship-motion noise") = 5.5
+    noise_speed_kn: _f(0, 60, desc="simulation 3: ship speed [kn]") = 18.0
+    noise_heading_deg: _f(-360, 360, desc="simulation 3: wave heading, 180 = head seas") = 135.0
+    noise_encoder_std_rad: _f(0, desc="simulation 3: white measurement noise [rad]") = 1e-3

@@ -1,0 +1,74 @@
+"""One axis of the turret: feedback filter → position law → (rate loop) → driver command.
+
+Two structures:
+
+* ``paper``: the position law's output is the armature voltage (the paper's simulations).
+* ``cascade``: the position law's output is a rate command [rad/s], limited to the
+  axis's rate limit; a PI loop on the gyro rate turns it into a current command [A] for
+  the driver's current loop (the paper's turret, Fig. 9).
+
+``update(reference_rad, position_rad, rate_rad_s, dt_s) -> command`` (V or A). Pure: no
+I/O, no clock. Intermediate values stay on the object for telemetry.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from .feedback_filter import FeedbackFilter
+from .rate_loop import RatePI
+
+
+class PositionLaw(Protocol):
+    kp: float
+    saturated: bool
+
+    def reset(self) -> None: ...
+
+    def update(self, error: float, rate: float, dt: float) -> float: ...
+
+
+STRUCTURES = ("paper", "cascade")
+
+
+class AxisController:
+    __slots__ = ("structure", "law", "feedback", "rate_loop", "error", "position_output",
+                 "command", "filtered_position")
+
+    def __init__(self, structure: str, law: PositionLaw, feedback: FeedbackFilter,
+                 rate_loop: RatePI | None = None):
+        if structure not in STRUCTURES:
+            raise ValueError(f"structure must be one of {STRUCTURES}, got {structure!r}")
+        if (structure == "cascade") != (rate_loop is not None):
+            raise ValueError("the cascade structure needs a rate loop; the paper structure has none")
+        self.structure = structure
+        self.law = law
+        self.feedback = feedback
+        self.rate_loop = rate_loop
+        self.reset()
+
+    @property
+    def command_kind(self) -> str:
+        """``"voltage"`` [V] for the paper structure, ``"current"`` [A] for the cascade."""
+        return "voltage" if self.rate_loop is None else "current"
+
+    def reset(self) -> None:
+        self.law.reset()
+        self.feedback.reset()
+        if self.rate_loop is not None:
+            self.rate_loop.reset()
+        self.error = self.position_output = self.command = self.filtered_position = 0.0
+
+    def update(self, reference_rad: float, position_rad: float, rate_rad_s: float,
+               dt_s: float) -> float:
+        y = self.feedback.update(position_rad)
+        self.filtered_position = y
+        e = reference_rad - y
+        self.error = e
+        u = self.law.update(e, rate_rad_s, dt_s)
+        self.position_output = u
+        rl = self.rate_loop
+        if rl is not None:
+            u = rl.update(u - rate_rad_s, dt_s)
+        self.command = u
+        return u

@@ -1,0 +1,109 @@
+"""Building an axis controller from its configuration.
+
+Kept apart from the laws: this is where defaults derived from the plant (output limits,
+rate-loop gains, the adaptive law's inverse model) are computed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from plantsim.motor import MotorModel
+from turretd.config.schema import AxisConfig, GainsConfig, KalmanConfig
+
+from .adaptive import AdaptiveGuards, AdaptiveKalmanPI, RateLoopInverseModel, VoltageInverseModel
+from .axis import AxisController
+from .feedback_filter import FeedbackFilter
+from .kalman import KalmanSettings
+from .kalman_pi import KalmanPI
+from .pid import PID
+from .rate_loop import RatePI
+
+CONTROLLERS = ("pid", "kalman-pi", "adaptive", "adaptive-literal")
+
+
+@dataclass(frozen=True)
+class ControllerChoice:
+    """What to build, overriding the axis's configuration where given."""
+
+    structure: str | None = None
+    controller: str | None = None
+    kp: float | None = None
+    ki: float | None = None
+    kd: float | None = None
+    limits: bool = True
+    feedback_alpha: float | None = None
+
+
+def _kalman(k: KalmanConfig) -> KalmanSettings:
+    return KalmanSettings(process_psd=k.process_psd, measurement_std=k.measurement_std)
+
+
+def rate_limit_rad_s(axis: AxisConfig) -> float:
+    """Rate command limit: configured, or 90 % of the no-load speed at the voltage limit."""
+    if axis.control.rate.rate_limit_rad_s is not None:
+        return axis.control.rate.rate_limit_rad_s
+    return 0.9 * axis.driver.voltage_limit_v / (axis.motor.back_emf_v_s_rad * axis.mechanics.gear_ratio)
+
+
+def rate_loop_gains(axis: AxisConfig) -> tuple[float, float]:
+    """(kp [A/(rad/s)], ki [A/rad]): configured, or designed for the configured bandwidth.
+
+    Rigid-body design on the load side: ``kp = J_eff·ωr/(N·Kt)`` with
+    ``J_eff = N²·J_motor + J_load``, and the PI zero at ``ωr/4``.
+    """
+    r = axis.control.rate
+    model = MotorModel.from_config(axis.motor, axis.mechanics)
+    n = model.gear_ratio
+    wr = 2.0 * math.pi * r.bandwidth_hz
+    kp = r.kp_a_per_rad_s if r.kp_a_per_rad_s is not None else (
+        model.inertia_kg_m2 * n * n * wr / (n * model.torque_constant_n_m_a))
+    ki = r.ki_a_per_rad if r.ki_a_per_rad is not None else kp * wr / 4.0
+    return kp, ki
+
+
+def build_axis_controller(axis: AxisConfig, period_s: float,
+                          choice: ControllerChoice = ControllerChoice()) -> AxisController:
+    """The controller of one axis, as configured and overridden by ``choice``."""
+    c = axis.control
+    structure = choice.structure or c.structure
+    kind = choice.controller or c.controller
+    if kind not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {kind!r}")
+    gains: GainsConfig = c.paper if structure == "paper" else c.cascade
+    kp = gains.kp if choice.kp is None else choice.kp
+    ki = gains.ki if choice.ki is None else choice.ki
+    kd = gains.kd if choice.kd is None else choice.kd
+    if structure == "paper":
+        limit = gains.output_limit or axis.driver.voltage_limit_v
+    else:
+        limit = gains.output_limit or rate_limit_rad_s(axis)
+    if not choice.limits:
+        limit = None
+    kalman = _kalman(c.kalman)
+    if kind == "pid":
+        law = PID(kp, ki, kd, period_s, limit, gains.anti_windup)
+    elif kind == "kalman-pi":
+        law = KalmanPI(kp, ki, period_s, kalman, limit, gains.anti_windup)
+    else:
+        literal = kind == "adaptive-literal"
+        model = MotorModel.from_config(axis.motor, axis.mechanics)
+        if structure == "paper":
+            inverse = VoltageInverseModel(model.back_emf_v_s_rad, model.tm_s, model.ts_s,
+                                          model.gear_ratio, literal)
+        else:
+            inverse = RateLoopInverseModel(1.0 / (2.0 * math.pi * c.rate.bandwidth_hz), literal)
+        a = c.adaptive
+        guards = AdaptiveGuards(min_signal=a.min_signal_rad, freeze_band=a.freeze_band_rad,
+                                kp_min=kp * a.kp_min_ratio, kp_max=kp * a.kp_max_ratio,
+                                kp_rate_max=kp * a.kp_rate_max_ratio_per_s,
+                                freeze_on_saturation=a.freeze_on_saturation)
+        law = AdaptiveKalmanPI(kp, ki, period_s, kalman, _kalman(a.rate_kalman), inverse,
+                               None if literal else guards, limit, gains.anti_windup, literal)
+    alpha = c.feedback_alpha if choice.feedback_alpha is None else choice.feedback_alpha
+    rate_loop = None
+    if structure == "cascade":
+        rkp, rki = rate_loop_gains(axis)
+        rate_loop = RatePI(rkp, rki, axis.driver.current_limit_a if choice.limits else None)
+    return AxisController(structure, law, FeedbackFilter(alpha), rate_loop)

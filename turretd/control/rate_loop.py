@@ -1,0 +1,42 @@
+"""PI rate loop of the cascade: gyro rate error in, current command out.
+
+Continuous-time gains in SI units: ``kp`` [A/(rad/s)], ``ki`` [A/rad]. The integral is
+advanced by ``ki·e·dt`` and not advanced while the output is saturated in the direction
+of the error (conditional integration).
+"""
+
+from __future__ import annotations
+
+import math
+
+
+class RatePI:
+    __slots__ = ("kp", "ki", "output_limit", "_integral", "saturated", "output")
+
+    def __init__(self, kp: float, ki: float, output_limit: float | None = None):
+        if kp < 0 or ki < 0:
+            raise ValueError(f"rate loop gains must be >= 0, got kp={kp}, ki={ki}")
+        self.kp, self.ki = float(kp), float(ki)
+        self.output_limit = math.inf if output_limit is None else float(output_limit)
+        self.reset()
+
+    def reset(self) -> None:
+        self._integral = 0.0
+        self.saturated = False
+        self.output = 0.0
+
+    def update(self, error: float, dt: float) -> float:
+        inc = self.ki * error * dt
+        integral = self._integral + inc
+        u = self.kp * error + integral
+        lim = self.output_limit
+        if u > lim or u < -lim:
+            u = lim if u > 0 else -lim
+            self.saturated = True
+            if inc * u > 0:
+                integral -= inc
+        else:
+            self.saturated = False
+        self._integral = integral
+        self.output = u
+        return u
