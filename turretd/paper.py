@@ -104,8 +104,12 @@ def run_experiment(exp: Experiment, interp: InterpretationConfig, seed: int = 0)
         if exp.noise:
             ship = ShipConfig(sea_state=interp.noise_sea_state, speed_kn=interp.noise_speed_kn,
                               heading_deg=interp.noise_heading_deg, coupling="measurement")
-            axes = {n: msgspec.structs.replace(a, encoder=msgspec.structs.replace(
-                a.encoder, noise_std_rad=interp.noise_encoder_std_rad)) for n, a in cfg.axes.items()}
+            # "Noise covariances from the statistics": the predictor is told the true noise.
+            rep = msgspec.structs.replace
+            sigma = interp.noise_encoder_std_rad
+            axes = {n: rep(a, encoder=rep(a.encoder, noise_std_rad=sigma),
+                           control=rep(a.control, kalman=rep(a.control.kalman, measurement_std=sigma)))
+                    if sigma > 0 else a for n, a in cfg.axes.items()}
             cfg = msgspec.structs.replace(cfg, ship=ship, axes=axes)
         alpha = interp.feedback_alpha if run.controller.startswith("adaptive") else None
         choice = ControllerChoice(structure="paper", controller=run.controller, kp=run.kp,

@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import os
 import re
+import tomllib
 from pathlib import Path
 
 import msgspec
 
 from ..errors import ConfigError
-from .schema import MotorConfig, TurretConfig
+from .schema import AxisConfig, MotorConfig, TurretConfig
 
 _PATH = re.compile(r"at `\$(.*)`")
 
@@ -43,16 +44,33 @@ def _key_path(message: str) -> tuple[str, str]:
     return path, reason
 
 
-def decode(data: bytes, type_: type, source: str, prefix: str = ""):
-    """Decode TOML ``data`` into ``type_``; raise ConfigError naming the key path."""
+def convert(obj: object, type_: type, source: str | None, prefix: str = ""):
+    """Validate plain data ``obj`` as ``type_``; raise ConfigError naming the key path."""
     try:
-        return msgspec.toml.decode(data, type=type_)
+        return msgspec.convert(obj, type=type_)
     except msgspec.ValidationError as err:
         path, reason = _key_path(str(err))
         full = f"{prefix}.{path}" if prefix and path != "(root)" else (prefix or path)
         raise ConfigError(full, reason, source) from err
-    except msgspec.DecodeError as err:
+
+
+def decode(data: bytes, type_: type, source: str):
+    """Decode TOML ``data`` into ``type_``; raise ConfigError naming the key path.
+
+    Tables of named entries (``axes.<name>``) are validated one by one first, because
+    the validator does not name dictionary keys in its paths.
+    """
+    try:
+        raw = tomllib.loads(data.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ConfigError("(file)", f"not valid TOML: {err}", source) from err
+    named = {"axes": AxisConfig} if type_ is TurretConfig else {}
+    for key, item_type in named.items():
+        table = raw.get(key)
+        if isinstance(table, dict):
+            for name, item in table.items():
+                convert(item, item_type, source, f"{key}.{name}")
+    return convert(raw, type_, source)
 
 
 def _read(path: Path) -> bytes:
@@ -62,12 +80,12 @@ def _read(path: Path) -> bytes:
         raise ConfigError("(file)", f"cannot read: {err.strerror}", str(path)) from err
 
 
-def load_motor(name: str, key_path: str = "motor") -> MotorConfig:
+def load_motor(name: str, key_path: str = "motor", source: str | None = None) -> MotorConfig:
     """The motor preset ``configs/motors/<name>.toml``."""
     path = config_dir() / "motors" / f"{name}.toml"
     if not path.is_file():
         raise ConfigError(key_path, f"unknown motor preset {name!r}; available: "
-                                    f"{', '.join(available_presets('motors')) or 'none'}")
+                                    f"{', '.join(available_presets('motors')) or 'none'}", source)
     return decode(_read(path), MotorConfig, str(path))
 
 
@@ -77,7 +95,7 @@ def _resolve(cfg: TurretConfig, source: str) -> TurretConfig:
     axes = {}
     for name, axis in cfg.axes.items():
         if isinstance(axis.motor, str):
-            axis = msgspec.structs.replace(axis, motor=load_motor(axis.motor, f"axes.{name}.motor"))
+            axis = msgspec.structs.replace(axis, motor=load_motor(axis.motor, f"axes.{name}.motor", source))
         axes[name] = axis
     steps = cfg.physics_rate_hz * cfg.period_s
     if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:

@@ -1,0 +1,33 @@
+# Two commands set everything up on a fresh machine:
+#   make demo   # the main job on the built-in simulator
+#   make test   # the test suite
+# Each creates the virtual environment it needs (.venv) from pyproject.toml.
+
+PYTHON ?= python3
+VENV   ?= .venv
+PY      = $(VENV)/bin/python
+STAMP   = $(VENV)/.installed
+
+.PHONY: venv test demo paper bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+demo: $(STAMP)
+	$(VENV)/bin/turretd demo
+
+paper: $(STAMP)
+	$(VENV)/bin/turretd paper
+
+bench: $(STAMP)
+	$(PY) -m bench
+
+clean:
+	rm -rf $(VENV) out .pytest_cache

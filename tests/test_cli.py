@@ -1,0 +1,109 @@
+"""The CLI's contract for scripts: options, JSON keys, files written, clear errors."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+from click.testing import CliRunner
+
+from turretd.cli.main import cli
+
+KEYS = {"overshoot_pct", "peak_time_s", "rise_time_s", "settling_time_s", "steady_state_error", "iae"}
+
+
+def _run(*args):
+    res = CliRunner().invoke(cli, list(args), catch_exceptions=False)
+    return res
+
+
+def test_offline_step_json_contract(tmp_path):
+    res = _run("step", "--offline", "--motor", "A", "--turret", "paper-bare", "--structure", "paper",
+               "--controller", "kalman-pi", "--kp", "1", "--ki", "1e-4", "--period", "1ms",
+               "--amplitude", "1rad", "--duration", "2s", "--no-limits", "--settling-band", "0.02",
+               "--seed", "1", "--json", "--plot", str(tmp_path / "s.png"), "--csv", str(tmp_path / "s.csv"))
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert KEYS <= set(out)
+    assert out["structure"] == "paper" and out["controller"] == "kalman-pi"
+    assert out["command_kind"] == "voltage"
+    assert 0 < out["overshoot_pct"] < 5
+    assert (tmp_path / "s.png").stat().st_size > 1000
+    lines = (tmp_path / "s.csv").read_text().splitlines()
+    assert lines[0].startswith("time_s,az.reference_rad,az.position_rad")
+    assert len(lines) == 2002
+
+
+def test_amplitude_units_and_all_axes():
+    res = _run("step", "--offline", "--turret", "geared-50kg", "--axis", "all", "--amplitude", "2deg",
+               "--duration", "3s", "--json")
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    assert out["amplitude_rad"] == pytest.approx(0.03490658503988659)
+    assert set(out["axes"]) == {"az", "el"} and out["structure"] == "cascade"
+    for axis in out["axes"].values():
+        assert KEYS <= set(axis) and axis["settled"]
+
+
+def test_diverging_law_is_reported_not_crashed():
+    res = _run("step", "--offline", "--structure", "paper", "--controller", "adaptive-literal",
+               "--no-limits", "--duration", "1s", "--json")
+    out = json.loads(res.output)
+    assert out["diverged"] is True and out["diverged_at_s"] < 0.1
+    assert out["overshoot_pct"] is None
+    table = _run("step", "--offline", "--structure", "paper", "--controller", "adaptive-literal",
+                 "--no-limits", "--duration", "1s")
+    assert "DIVERGED" in table.output
+
+
+def test_human_table_lists_the_metrics():
+    res = _run("step", "--offline", "--duration", "1s")
+    assert res.exit_code == 0
+    for label in ("overshoot", "settling time", "IAE", "RMS control effort"):
+        assert label in res.output
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--amplitude", "3parsec"], "unknown angle unit"),
+    (["--axis", "roll"], "has no axis 'roll'"),
+    (["--controller", "fuzzy"], "Invalid value for '--controller'"),
+    (["--turret", "nope"], "unknown turret preset 'nope'"),
+    (["--period", "1s", "--duration", "1s"], "--period"),
+])
+def test_bad_options_get_a_clear_error(args, needle):
+    res = CliRunner().invoke(cli, ["step", "--offline", "--duration", "1s", *args])
+    assert res.exit_code == 2
+    assert needle in res.output
+
+
+def test_step_without_offline_is_refused_with_the_reason():
+    res = CliRunner().invoke(cli, ["step"])
+    assert res.exit_code == 2 and "--offline" in res.output
+
+
+def test_paper_command_prints_ours_beside_the_papers(tmp_path):
+    res = _run("paper", "--only", "table3", "--out", str(tmp_path))
+    assert res.exit_code == 0, res.output
+    assert "ours | paper" in res.output and "7.6" in res.output
+    assert "the claim" in res.output
+    assert (tmp_path / "fig3.png").exists()
+    js = json.loads(_run("paper", "--only", "table2", "--no-plots", "--json").output)
+    runs = js["experiments"]["table2"]["runs"]
+    assert runs[0]["paper"]["overshoot_pct"] == 5.06
+    assert isinstance(js["experiments"]["table2"]["claim_supported"], bool)
+
+
+def test_paper_interpretation_is_selectable_and_validated(tmp_path):
+    res = _run("paper", "--only", "table3", "--no-plots", "--interpretation", "t10ms")
+    assert "T = 10 ms" in res.output
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\nperiod_s = "fast"\n')
+    res = CliRunner().invoke(cli, ["paper", "--interpretation", str(bad), "--no-plots"])
+    assert res.exit_code == 2 and "period_s" in res.output
+
+
+def test_console_script_runs():
+    out = subprocess.run([sys.executable, "-m", "turretd.cli.main", "step", "--offline", "--duration",
+                          "0.5s", "--json"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert KEYS <= set(json.loads(out.stdout))

@@ -1,0 +1,97 @@
+"""Configuration: presets load; bad files fail with the key path and the reason."""
+
+import pytest
+
+from turretd.config import available_presets, load_turret, load_turret_file
+from turretd.errors import ConfigError, UnitError
+from turretd.overrides import with_overrides
+from turretd.units import parse_angle, parse_duration, parse_frequency
+
+GOOD = """
+name = "t"
+[axes.az]
+kind = "azimuth"
+motor = "A"
+[axes.az.control]
+paper = { kp = 1.0 }
+cascade = { kp = 10.0 }
+kalman = { process_psd = 1.0, measurement_std = 1e-4 }
+[axes.az.control.adaptive]
+rate_kalman = { process_psd = 1.0, measurement_std = 1e-2 }
+"""
+
+
+def _write(tmp_path, text):
+    p = tmp_path / "t.toml"
+    p.write_text(text)
+    return p
+
+
+def test_every_preset_loads_with_two_axes():
+    assert {"A", "B", "C"} <= set(available_presets("motors"))
+    for name in ("paper-bare", "geared-50kg"):
+        cfg = load_turret(name)
+        assert set(cfg.axes) == {"az", "el"}
+        assert cfg.axes["el"].kind == "elevation"
+
+
+def test_minimal_file_loads_and_takes_defaults(tmp_path):
+    cfg = load_turret_file(_write(tmp_path, GOOD))
+    assert cfg.period_s == 1e-3 and cfg.axes["az"].motor.name == "A"
+    assert cfg.axes["az"].driver.voltage_limit_v == 24.0
+
+
+@pytest.mark.parametrize("edit,path,reason", [
+    (("kind = \"azimuth\"", "kind = \"roll\""), "axes.az.kind", "Invalid enum value"),
+    (("paper = { kp = 1.0 }", "paper = { kp = \"fast\" }"), "axes.az.control.paper.kp", "Expected `float`"),
+    (("paper = { kp = 1.0 }", "paper = { kp = -1.0 }"), "axes.az.control.paper.kp", "Expected `float` >"),
+    (("motor = \"A\"", "motor = \"A\"\ncolour = \"red\""), "axes.az", "unknown field `colour`"),
+    (("motor = \"A\"", "motor = \"Z\""), "axes.az.motor", "unknown motor preset 'Z'"),
+    (("name = \"t\"", "name = \"t\"\nphysics_rate_hz = 2500.5"), "physics_rate_hz", "whole multiple"),
+    (("name = \"t\"", "name = \"t\"\nperiod_s = 0"), "period_s", "Expected `float` >"),
+])
+def test_bad_files_fail_with_the_key_path(tmp_path, edit, path, reason):
+    with pytest.raises(ConfigError) as info:
+        load_turret_file(_write(tmp_path, GOOD.replace(*edit)))
+    assert info.value.key_path == path
+    assert reason in info.value.reason
+    assert str(tmp_path) in str(info.value)
+
+
+def test_inconsistent_adaptive_range_is_refused(tmp_path):
+    text = GOOD.replace("rate_kalman = {", "kp_min_ratio = 3.0\nkp_max_ratio = 2.0\nrate_kalman = {")
+    with pytest.raises(ConfigError, match="kp_min_ratio"):
+        load_turret_file(_write(tmp_path, text))
+
+
+def test_not_toml_and_missing_files(tmp_path):
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_turret_file(_write(tmp_path, "name = "))
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_turret_file(tmp_path / "absent.toml")
+    with pytest.raises(ConfigError, match="unknown turret preset"):
+        load_turret("no-such-turret")
+
+
+def test_overrides_are_checked_like_a_file():
+    cfg = load_turret("paper-bare")
+    assert with_overrides(cfg, motor="C").axes["el"].motor.name == "C"
+    assert with_overrides(cfg, period_s=5e-4).physics_rate_hz == pytest.approx(10000)
+    assert with_overrides(cfg, sea_state=4).ship.sea_state == 4
+    with pytest.raises(ConfigError, match="--motor"):
+        with_overrides(cfg, motor="Q")
+    with pytest.raises(ConfigError, match="--period"):
+        with_overrides(cfg, period_s=1.0)
+
+
+def test_units():
+    assert parse_angle("10deg") == pytest.approx(0.17453292519943295)
+    assert parse_angle("5 mrad") == pytest.approx(5e-3)
+    assert parse_angle("0.5") == 0.5
+    assert parse_duration("1ms") == pytest.approx(1e-3)
+    assert parse_duration("30s") == 30.0
+    assert parse_frequency("1kHz") == 1000.0
+    with pytest.raises(UnitError, match="unknown angle unit 'furlong'"):
+        parse_angle("3furlong")
+    with pytest.raises(UnitError, match="cannot read"):
+        parse_duration("soon")
