@@ -12,7 +12,8 @@ parts are applied with their value at the start of the step:
   axis (stiction) while the driving torque is within it; a step that would reverse the
   rate stops the axis at zero instead (friction does not drive).
 * unbalance torque ``τu·cos(angle)`` (elevation) and the base's angular acceleration
-  about the axis: ``(J_motor + J_load/N)·α_base`` at the motor shaft.
+  about the axis: ``(J_motor + J_load/N)·α_base`` at the motor shaft; both are held over
+  one :meth:`AxisPlant.advance` call (one control period).
 
 ``limits=False`` removes the voltage and current limits (the paper's simulations).
 """
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 from turretd.config.schema import DriverConfig, MechanicsConfig, MotorConfig
 
 from .motor import MotorModel, discretize
+from .substeps import substeps
 
 VOLTAGE = 0
 CURRENT = 1
@@ -58,6 +60,7 @@ class AxisPlant:
         es = math.exp(-m.resistance_ohm / m.inductance_h * physics_dt_s)
         self._stuck = (es, (1.0 - es) / m.resistance_ohm)
         self.coulomb_motor_n_m = mech.coulomb_friction_n_m / n
+        self._kt = m.torque_constant_n_m_a
         self.unbalance_motor_n_m = mech.unbalance_torque_n_m / n
         self.base_inertia_kg_m2 = motor.inertia_kg_m2 + mech.load_inertia_kg_m2 / n
         self.voltage_limit_v = driver.voltage_limit_v if limits else math.inf
@@ -65,6 +68,10 @@ class AxisPlant:
         wc = 2.0 * math.pi * driver.current_loop_bandwidth_hz
         self.current_kp = driver.current_kp_v_a if driver.current_kp_v_a is not None else m.inductance_h * wc
         self.current_ki = driver.current_ki_v_a_s if driver.current_ki_v_a_s is not None else m.resistance_ohm * wc
+        a, bd = self._ad, self._bd
+        self._params = (a[0], a[1], a[3], a[4], a[6], a[7], bd[0], bd[1], bd[2], bd[3], bd[4], bd[5],
+                        self._stuck[0], self._stuck[1], self.voltage_limit_v, self.coulomb_motor_n_m,
+                        self._kt, self.current_kp, self.current_ki * physics_dt_s, self.current_limit_a)
         self.reset()
 
     def reset(self, position_rad: float = 0.0) -> None:
@@ -89,58 +96,10 @@ class AxisPlant:
 
     def advance(self, mode: int, command: float, n_steps: int, base_accel_rad_s2: float = 0.0) -> None:
         """Advance ``n_steps`` integration steps holding ``command`` (V or A) constant."""
-        a00, a01, a02, a10, a11, a12, a20, a21, a22 = self._ad
-        bu0, bt0, bu1, bt1, bu2, bt2 = self._bd
-        es, eb = self._stuck
-        vmax = self.voltage_limit_v
-        fc = self.coulomb_motor_n_m
         tu = self.unbalance_motor_n_m
-        kt = self.model.torque_constant_n_m_a
-        n = self.gear_ratio
-        tau_base = self.base_inertia_kg_m2 * base_accel_rad_s2
-        i, w, th, v, xi = self.i, self.w, self.th, self.v, self._xi
-        current_mode = mode == CURRENT
-        if current_mode:
-            ilim = self.current_limit_a
-            iref = ilim if command > ilim else (-ilim if command < -ilim else command)
-            kp, kidt = self.current_kp, self.current_ki * self.dt
-        else:
-            v = vmax if command > vmax else (-vmax if command < -vmax else command)
-        for _ in range(n_steps):
-            if current_mode:
-                e = iref - i
-                xi_new = xi + kidt * e
-                v = kp * e + xi_new
-                if v > vmax:
-                    v = vmax
-                    if e <= 0.0:
-                        xi = xi_new
-                elif v < -vmax:
-                    v = -vmax
-                    if e >= 0.0:
-                        xi = xi_new
-                else:
-                    xi = xi_new
-            tau = tau_base + (tu * math.cos(th / n) if tu else 0.0)
-            if fc:
-                if w > 0.0:
-                    tau += fc
-                elif w < 0.0:
-                    tau -= fc
-                else:
-                    drive = kt * i - tau
-                    if -fc <= drive <= fc:
-                        i = es * i + eb * v  # held by stiction
-                        continue
-                    tau += fc if drive > 0.0 else -fc
-                w_old = w
-                i, w, th = (a00 * i + a01 * w + bu0 * v + bt0 * tau,
-                            a10 * i + a11 * w + bu1 * v + bt1 * tau,
-                            th + a20 * i + a21 * w + bu2 * v + bt2 * tau)
-                if w * w_old < 0.0:
-                    w = 0.0
-            else:
-                i, w, th = (a00 * i + a01 * w + bu0 * v + bt0 * tau,
-                            a10 * i + a11 * w + bu1 * v + bt1 * tau,
-                            th + a20 * i + a21 * w + bu2 * v + bt2 * tau)
-        self.i, self.w, self.th, self.v, self._xi = i, w, th, v, xi
+        # Load torques held over the control period (the angle moves little in one period).
+        tau0 = self.base_inertia_kg_m2 * base_accel_rad_s2 + (
+            tu * math.cos(self.th / self.gear_ratio) if tu else 0.0)
+        self.i, self.w, self.th, self.v, self._xi = substeps(
+            self.i, self.w, self.th, self.v, self._xi, mode == CURRENT, command, n_steps, tau0,
+            self._params)

@@ -133,3 +133,21 @@ def test_reflected_load_follows_the_gear_ratio_squared():
     p.advance(VOLTAGE, 5.0, 1000)
     assert p.position_rad == pytest.approx(p.th / 100)
     assert math.isclose(p.rate_rad_s, p.w / 100)
+
+
+def test_compiled_and_python_substeps_agree():
+    from plantsim import substeps as sub
+    if not sub.JIT:
+        pytest.skip("numba is not installed (or TURRETD_NO_JIT is set): only the Python path runs")
+    mech = MechanicsConfig(gear_ratio=100, load_inertia_kg_m2=3.0, coulomb_friction_n_m=2.0,
+                           viscous_friction_n_m_s_rad=0.5)
+    p = AxisPlant(load_motor("A"), mech, DriverConfig(), DT, True)
+    rng = np.random.default_rng(5)
+    sa = sb = (0.0, 0.0, 0.0, 0.0, 0.0)
+    for k in range(3000):
+        mode = k // 1000 != 1
+        cmd = float(rng.normal(0, 2.0 if mode else 20.0))
+        tau = float(rng.normal(0, 1e-3))
+        sa = sub.substeps(*sa, mode, cmd, 10, tau, p._params)
+        sb = sub.python_substeps(*sb, mode, cmd, 10, tau, p._params)
+        np.testing.assert_allclose(sa, sb, rtol=1e-9, atol=1e-12)

@@ -31,10 +31,12 @@ def cli() -> None:
 
 
 def _register() -> None:
+    from .demo import demo_cmd
     from .paper import paper_cmd
     from .presets import presets_cmd
     from .step import step_cmd
     cli.add_command(step_cmd)
+    cli.add_command(demo_cmd)
     cli.add_command(paper_cmd)
     cli.add_command(presets_cmd)
 

@@ -31,10 +31,12 @@ def _claim(exp: Experiment) -> tuple[bool | None, str]:
         why = (f"Kalman+PI {fmt(res[kpi.label].overshoot_pct, 3)} % / {fmt(res[kpi.label].settling_time_s, 3)} s "
                f"vs PID {fmt(res[pid.label].overshoot_pct, 3)} % / {fmt(res[pid.label].settling_time_s, 3)} s")
         if exp.key == "table2":
-            eq = [r for r in runs[2:]]
-            why += "; at equal kP: " + ", ".join(
-                f"{r.label.split(' (')[0]} {fmt(res[r.label].overshoot_pct, 3)} % / "
-                f"{fmt(res[r.label].settling_time_s, 3)} s" for r in eq)
+            pid_eq, kpi_eq = runs[2], runs[3]  # PID at kP 1, Kalman+PI at kP 0.1
+            gap = max(abs(res[pid_eq.label].overshoot_pct - res[kpi.label].overshoot_pct),
+                      abs(res[kpi_eq.label].overshoot_pct - res[pid.label].overshoot_pct))
+            why += (f"; but the tabulated runs differ in kP: at equal kP the two laws' overshoots "
+                    f"differ by at most {gap:.2g} points (PID kP 1: {fmt(res[pid_eq.label].overshoot_pct, 3)} %, "
+                    f"Kalman+PI kP 0.1: {fmt(res[kpi_eq.label].overshoot_pct, 3)} %)")
         return ok, why
     if exp.key == "sim3":
         pid, kpi = runs

@@ -66,7 +66,8 @@ class ConstantVelocityKalman:
     ``rate`` under the constant-velocity model).
     """
 
-    __slots__ = ("q", "sigma", "n", "x0", "x1", "p00", "p01", "p11", "_y_prev", "prediction")
+    __slots__ = ("q", "sigma", "n", "x0", "x1", "p00", "p01", "p11", "_y_prev", "prediction",
+                 "_dt", "_noise")
 
     def __init__(self, settings: KalmanSettings):
         self.q = settings.process_psd
@@ -80,6 +81,8 @@ class ConstantVelocityKalman:
         self.p00 = self.p01 = self.p11 = 0.0
         self._y_prev = 0.0
         self.prediction = 0.0
+        self._dt = 0.0
+        self._noise = (0.0,) * 6
 
     @property
     def value(self) -> float:
@@ -105,20 +108,21 @@ class ConstantVelocityKalman:
             return y
         yd = (y - self._y_prev) / dt
         self._y_prev = y
-        s2 = self.sigma * self.sigma
-        r00, r01, r11 = s2, s2 / dt, 2.0 * s2 / (dt * dt)
+        if dt != self._dt:  # noise matrices depend on the interval only: cache them
+            self._dt = dt
+            self._noise = measurement_noise(self.sigma, dt) + process_noise(self.q, dt)
+        r00, r01, r11, q00, q01, q11 = self._noise
         if n == 1:
             # Eq. 11: the first estimate is the measurement, its covariance that of R.
             self.n = 2
             x0, x1 = y, yd
             self.p00, self.p01, self.p11 = r00, r01, r11
         else:
-            q = self.q
             p00, p01, p11 = self.p00, self.p01, self.p11
             # Prior: a·P·aᵀ + Q, a = [[1, dt], [0, 1]].
-            m00 = p00 + dt * (2.0 * p01 + dt * p11) + q * dt**3 / 3.0
-            m01 = p01 + dt * p11 + q * dt * dt / 2.0
-            m11 = p11 + q * dt
+            m00 = p00 + dt * (2.0 * p01 + dt * p11) + q00
+            m01 = p01 + dt * p11 + q01
+            m11 = p11 + q11
             xp0 = self.x0 + dt * self.x1
             xp1 = self.x1
             s00, s01, s11 = m00 + r00, m01 + r01, m11 + r11

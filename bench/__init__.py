@@ -1,0 +1,1 @@
+"""Benchmarks (not tests): they report what they measured, beside a baseline from the same run."""
