@@ -8,6 +8,7 @@ parts are applied with their value at the start of the step:
   to the bridge voltage (PWM saturation) with conditional-integration anti-windup, its
   reference limited to the current limit; in ``voltage`` mode the commanded voltage,
   limited to the bridge voltage.
+* holding brake: while engaged it adds its torque to the Coulomb friction;
 * Coulomb friction (load side, reflected ``/N``): opposes motion; at rest it holds the
   axis (stiction) while the driving torque is within it; a step that would reverse the
   rate stops the axis at zero instead (friction does not drive).
@@ -60,6 +61,7 @@ class AxisPlant:
         es = math.exp(-m.resistance_ohm / m.inductance_h * physics_dt_s)
         self._stuck = (es, (1.0 - es) / m.resistance_ohm)
         self.coulomb_motor_n_m = mech.coulomb_friction_n_m / n
+        self.brake_motor_n_m = mech.brake_torque_n_m / n
         self._kt = m.torque_constant_n_m_a
         self.unbalance_motor_n_m = mech.unbalance_torque_n_m / n
         self.base_inertia_kg_m2 = motor.inertia_kg_m2 + mech.load_inertia_kg_m2 / n
@@ -70,8 +72,7 @@ class AxisPlant:
         self.current_ki = driver.current_ki_v_a_s if driver.current_ki_v_a_s is not None else m.resistance_ohm * wc
         a, bd = self._ad, self._bd
         self._params = (a[0], a[1], a[3], a[4], a[6], a[7], bd[0], bd[1], bd[2], bd[3], bd[4], bd[5],
-                        self._stuck[0], self._stuck[1], self.voltage_limit_v, self.coulomb_motor_n_m,
-                        self._kt, self.current_kp, self.current_ki * physics_dt_s, self.current_limit_a)
+                        self._stuck[0], self._stuck[1], self.voltage_limit_v, self._kt, self.current_kp, self.current_ki * physics_dt_s, self.current_limit_a)
         self.reset()
 
     def reset(self, position_rad: float = 0.0) -> None:
@@ -94,12 +95,14 @@ class AxisPlant:
     def state(self) -> AxisState:
         return AxisState(self.position_rad, self.rate_rad_s, self.i, self.v)
 
-    def advance(self, mode: int, command: float, n_steps: int, base_accel_rad_s2: float = 0.0) -> None:
-        """Advance ``n_steps`` integration steps holding ``command`` (V or A) constant."""
+    def advance(self, mode: int, command: float, n_steps: int, base_accel_rad_s2: float = 0.0,
+                braked: bool = False) -> None:
+        """Advance ``n_steps`` integration steps holding ``command`` (V or A) constant;
+        ``braked``: the holding brake is engaged (it adds to the Coulomb friction)."""
         tu = self.unbalance_motor_n_m
         # Load torques held over the control period (the angle moves little in one period).
         tau0 = self.base_inertia_kg_m2 * base_accel_rad_s2 + (
             tu * math.cos(self.th / self.gear_ratio) if tu else 0.0)
         self.i, self.w, self.th, self.v, self._xi = substeps(
             self.i, self.w, self.th, self.v, self._xi, mode == CURRENT, command, n_steps, tau0,
-            self._params)
+            self.coulomb_motor_n_m + (self.brake_motor_n_m if braked else 0.0), self._params)

@@ -5,9 +5,10 @@ disk) and runs the 10 kHz physics of a 60 s test in milliseconds; without numba,
 ``TURRETD_NO_JIT=1``, the same source runs as Python (about 1 µs a step). Tests check
 that the two agree.
 
-``params`` = (Ad00, Ad01, Ad10, Ad11, Ad20, Ad21, Bu0, Bt0, Bu1, Bt1, Bu2, Bt2,
-stuck_decay, stuck_gain, voltage_limit, coulomb_at_motor, Kt, current_kp, current_ki·dt,
-current_limit); see :class:`plantsim.axis.AxisPlant` for the model.
+``fc`` is the Coulomb (or brake) torque at the motor shaft; ``params`` = (Ad00, Ad01,
+Ad10, Ad11, Ad20, Ad21, Bu0, Bt0, Bu1, Bt1, Bu2, Bt2, stuck_decay, stuck_gain,
+voltage_limit, Kt, current_kp, current_ki·dt, current_limit); see
+:class:`plantsim.axis.AxisPlant` for the model.
 """
 
 from __future__ import annotations
@@ -15,9 +16,9 @@ from __future__ import annotations
 import os
 
 
-def _substeps(i, w, th, v, xi, current_mode, command, n_steps, tau0, params):
+def _substeps(i, w, th, v, xi, current_mode, command, n_steps, tau0, fc, params):
     (a00, a01, a10, a11, a20, a21, bu0, bt0, bu1, bt1, bu2, bt2,
-     es, eb, vmax, fc, kt, kp, kidt, ilim) = params
+     es, eb, vmax, kt, kp, kidt, ilim) = params
     iref = 0.0
     if current_mode:
         iref = ilim if command > ilim else (-ilim if command < -ilim else command)

@@ -106,12 +106,14 @@ class TurretPlant:
         """True line-of-sight angle of axis ``k`` (relative + base) [rad]."""
         return self.axes[k].position_rad + self.base_angle[k]
 
-    def step(self, modes: list[int], commands: list[float]) -> None:
-        """Advance one control period with each axis's driver holding ``commands[k]``."""
+    def step(self, modes: list[int], commands: list[float], braked: list[bool] | None = None) -> None:
+        """Advance one control period with each axis's driver holding ``commands[k]``;
+        ``braked[k]``: axis k's holding brake is engaged (driver output off)."""
         n = self.substeps
         coupled = not self.measurement_coupling
         for k, axis in enumerate(self.axes):
-            axis.advance(modes[k], commands[k], n, self.base_accel[k] if coupled else 0.0)
+            axis.advance(modes[k], commands[k], n, self.base_accel[k] if coupled else 0.0,
+                         braked[k] if braked is not None else False)
         self.tick += 1
         if self.ship is not None:
             self._update_base()

@@ -148,6 +148,16 @@ def test_compiled_and_python_substeps_agree():
         mode = k // 1000 != 1
         cmd = float(rng.normal(0, 2.0 if mode else 20.0))
         tau = float(rng.normal(0, 1e-3))
-        sa = sub.substeps(*sa, mode, cmd, 10, tau, p._params)
-        sb = sub.python_substeps(*sb, mode, cmd, 10, tau, p._params)
+        sa = sub.substeps(*sa, mode, cmd, 10, tau, p.coulomb_motor_n_m, p._params)
+        sb = sub.python_substeps(*sb, mode, cmd, 10, tau, p.coulomb_motor_n_m, p._params)
         np.testing.assert_allclose(sa, sb, rtol=1e-9, atol=1e-12)
+
+
+def test_holding_brake_holds_the_unbalanced_axis_and_releases():
+    mech = MechanicsConfig(gear_ratio=100, load_inertia_kg_m2=0.6, coulomb_friction_n_m=1.0,
+                           unbalance_torque_n_m=1.5, brake_torque_n_m=5.0)
+    p = AxisPlant(load_motor("A"), mech, DriverConfig(), DT, True)
+    p.advance(CURRENT, 0.0, 20000, braked=True)
+    assert p.position_rad == 0.0
+    p.advance(CURRENT, 0.0, 20000, braked=False)
+    assert p.position_rad < -0.01  # without the brake, friction alone cannot hold it

@@ -32,11 +32,14 @@ def cli() -> None:
 
 def _register() -> None:
     from .demo import demo_cmd
+    from .hil import run_cmd, sim_cmd
     from .paper import paper_cmd
     from .presets import presets_cmd
     from .step import step_cmd
     cli.add_command(step_cmd)
     cli.add_command(demo_cmd)
+    cli.add_command(sim_cmd)
+    cli.add_command(run_cmd)
     cli.add_command(paper_cmd)
     cli.add_command(presets_cmd)
 

@@ -126,3 +126,45 @@ def load_turret(name_or_path: str) -> TurretConfig:
         raise ConfigError("turret", f"unknown turret preset {name_or_path!r}; available: "
                                     f"{', '.join(available_presets('turrets')) or 'none'}")
     return load_turret_file(path)
+
+
+def _check_loopback(cfg, source: str) -> None:
+    from urllib.parse import urlparse
+
+    from .schema import LOOPBACK_HOSTS
+    if cfg.allow_non_loopback:
+        return
+    if cfg.sim.hub is not None and cfg.sim.hub.host not in LOOPBACK_HOSTS:
+        raise ConfigError("sim.hub.host", f"{cfg.sim.hub.host!r} is not a loopback address; "
+                                          f"set allow_non_loopback = true to serve beyond this machine", source)
+    if cfg.bus.interface == "remote":
+        host = urlparse(cfg.bus.channel).hostname
+        if host not in LOOPBACK_HOSTS:
+            raise ConfigError("bus.channel", f"{cfg.bus.channel!r} is not a loopback URL; "
+                                             f"set allow_non_loopback = true to reach another machine", source)
+
+
+def load_hil(path: str | Path):
+    """A HIL/daemon configuration file: turret resolved, moves checked against its axes."""
+    from .schema import HilConfig
+    path = Path(path)
+    src = str(path)
+    raw = decode(_read(path), HilConfig, src)
+    if isinstance(raw.turret, str):
+        turret = load_turret(raw.turret) if not raw.turret.endswith(".toml") else load_turret_file(
+            (path.parent / raw.turret) if not Path(raw.turret).is_absolute() else raw.turret)
+    else:
+        turret = _resolve(raw.turret, src)
+    period = 1.0 / raw.loop.rate_hz
+    if abs(turret.period_s - period) > 1e-12:
+        substeps = max(1, round(turret.physics_rate_hz * period))
+        turret = msgspec.structs.replace(turret, period_s=period, physics_rate_hz=substeps / period)
+    for k, move in enumerate(raw.profile.moves):
+        if move.axis not in turret.axes:
+            raise ConfigError(f"profile.moves[{k}].axis", f"{move.axis!r} is not an axis of turret "
+                                                           f"{turret.name!r} ({', '.join(turret.axes)})", src)
+        if move.t_s > raw.profile.duration_s:
+            raise ConfigError(f"profile.moves[{k}].t_s", f"{move.t_s} s is after the end of the "
+                                                          f"profile ({raw.profile.duration_s} s)", src)
+    _check_loopback(raw, src)
+    return msgspec.structs.replace(raw, turret=turret)

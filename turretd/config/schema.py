@@ -45,6 +45,9 @@ class MechanicsConfig(_Base, kw_only=True):
     unbalance_torque_n_m: _f(
         0, desc="gravity torque of the load's mass offset with the axis at 0 rad [N·m]; "
                 "varies as cos(angle); elevation axes") = 0.0
+    brake_torque_n_m: _f(
+        0, desc="holding brake, load side [N·m]: engaged while the driver's output is off "
+                "(0 = no brake)") = 0.0
 
 
 class DriverConfig(_Base, kw_only=True):
@@ -180,3 +183,79 @@ class InterpretationConfig(_Base, kw_only=True):
     noise_speed_kn: _f(0, 60, desc="simulation 3: ship speed [kn]") = 18.0
     noise_heading_deg: _f(-360, 360, desc="simulation 3: wave heading, 180 = head seas") = 135.0
     noise_encoder_std_rad: _f(0, desc="simulation 3: white measurement noise [rad]") = 1e-3
+
+
+LOOPBACK_HOSTS = ("127.0.0.1", "::1", "localhost")
+
+
+class BusConfig(_Base, kw_only=True):
+    """A CAN bus through python-can: ``interface`` and ``channel`` as python-can takes them."""
+
+    interface: str = "remote"
+    channel: str = "ws://127.0.0.1:54701/"
+    options: dict[str, str | int | float | bool] = {}
+    send_thread: bool = True
+    send_queue_frames: Annotated[int, Meta(ge=1, le=65536, description="bound of the send queue; "
+                                           "a full queue drops and counts")] = 256
+
+
+class HubConfig(_Base, kw_only=True):
+    """The python-can-remote hub the simulator serves, so other processes reach its bus."""
+
+    host: str = "127.0.0.1"
+    port: Annotated[int, Meta(ge=1, le=65535)] = 54701
+
+
+class SimConfig(_Base, kw_only=True):
+    """The simulator playing the turret's devices (``turretd sim``)."""
+
+    bus: BusConfig = BusConfig(interface="virtual", channel="turretd-hil")
+    hub: HubConfig | None = HubConfig()
+    host_timeout_s: _f(gt=0, hi=10, desc="driver output off after this long without a host "
+                                        "heartbeat or command [s]") = 0.25
+    feedback_rate_hz: _f(gt=0, hi=1000, desc="driver feedback frames per second") = 100.0
+    heartbeat_rate_hz: _f(gt=0, hi=100, desc="device heartbeats per second") = 10.0
+
+
+class LoopConfig(_Base, kw_only=True):
+    """The daemon's control loop."""
+
+    rate_hz: _f(gt=0, hi=10_000, desc="control loop rate [Hz]") = 1000.0
+    lockstep: bool = False
+    scheduler: Literal["fifo", "rr", "deadline", "other"] = "fifo"
+    priority: Annotated[int, Meta(ge=1, le=99, description="real-time priority")] = 80
+    cpu_affinity: list[Annotated[int, Meta(ge=0)]] = []
+    lock_memory: bool = True
+    cpu_dma_latency: bool = True
+    stale_after_s: _f(gt=0, hi=10, desc="a sensor reading older than this is a fault [s]; the "
+                                       "default survives the 20-100 ms hypervisor stalls of "
+                                       "the HIL machines, a PREEMPT_RT turret can use 5 ms") = 0.15
+    heartbeat_rate_hz: _f(gt=0, hi=100, desc="host heartbeats per second") = 10.0
+    startup_timeout_s: _f(gt=0, hi=60, desc="wait this long for every device at start [s]") = 5.0
+    lockstep_timeout_s: _f(gt=0, hi=60, desc="lock-step: wait this long for a tick's readings [s]") = 2.0
+
+
+class MoveConfig(_Base, kw_only=True):
+    """A step of one axis's reference at a time in the profile."""
+
+    t_s: _f(0, desc="time from the start of the profile [s]")
+    axis: str
+    position_rad: float
+
+
+class ProfileConfig(_Base, kw_only=True):
+    """A scripted motion profile: the daemon runs it, then brings the axes to rest."""
+
+    duration_s: _f(gt=0, desc="length of the profile [s]") = 5.0
+    moves: list[MoveConfig] = []
+
+
+class HilConfig(_Base, kw_only=True):
+    """A complete set-up: the turret, the daemon's bus and loop, the simulator, a profile."""
+
+    turret: str | TurretConfig = "geared-50kg"
+    bus: BusConfig = BusConfig()
+    loop: LoopConfig = LoopConfig()
+    sim: SimConfig = SimConfig()
+    profile: ProfileConfig = ProfileConfig()
+    allow_non_loopback: bool = False

@@ -1,0 +1,181 @@
+"""Host-side device drivers: frames in, timestamped SI measurements with health out;
+commands in SI units, frames out.
+
+Frames arrive on the transport's reader thread; each driver keeps its latest value as
+one tuple, replaced whole (an atomic assignment), so the control loop reads it without
+locks or blocking. Malformed frames are counted by reason and dropped.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+
+from .protocol import FrameError, catalogue
+from .transports.base import Transport
+
+
+@dataclass
+class LinkHealth:
+    """Reception counters of one device stream."""
+
+    frames: int = 0
+    crc_errors: int = 0
+    length_errors: int = 0
+    counter_gaps: int = 0   # frames missing between two received ones
+    repeats: int = 0        # frames received twice (same counter)
+
+    @property
+    def errors(self) -> int:
+        return self.crc_errors + self.length_errors
+
+    def as_dict(self) -> dict:
+        return {"frames": self.frames, "crc_errors": self.crc_errors,
+                "length_errors": self.length_errors, "counter_gaps": self.counter_gaps,
+                "repeats": self.repeats}
+
+
+class _Receiver:
+    __slots__ = ("codec", "health", "_last_counter", "latest", "event")
+
+    def __init__(self, codec):
+        self.codec = codec
+        self.health = LinkHealth()
+        self._last_counter: int | None = None
+        self.latest = None
+        self.event = threading.Event()
+
+    def _accept(self, data: bytes):
+        try:
+            values, counter = self.codec.unpack(data)
+        except FrameError as err:
+            if err.reason == "length":
+                self.health.length_errors += 1
+            else:
+                self.health.crc_errors += 1
+            return None, 0
+        last = self._last_counter
+        if last is not None:
+            gap = (counter - last - 1) & 0xFF
+            if gap == 0xFF:
+                self.health.repeats += 1
+            else:
+                self.health.counter_gaps += gap
+        self._last_counter = counter
+        self.health.frames += 1
+        return values, counter
+
+
+class SensorLink(_Receiver):
+    """An encoder (rad) or gyro (rad/s) stream. ``latest`` = (value, received_s, counter, status)."""
+
+    __slots__ = ()
+
+    def on_frame(self, t: float, data: bytes) -> None:
+        values, counter = self._accept(data)
+        if values is None:
+            return
+        self.latest = (values[0], t, counter, int(values[1]))
+        self.event.set()
+
+
+class DriverFeedbackLink(_Receiver):
+    """Driver feedback. ``latest`` = (current_a, bus_voltage_v, temperature_c, faults, received_s)."""
+
+    __slots__ = ()
+
+    def on_frame(self, t: float, data: bytes) -> None:
+        values, _ = self._accept(data)
+        if values is None:
+            return
+        self.latest = (values[0], values[1], values[2], int(values[3]), t)
+
+
+class DriverCommandLink:
+    """Commands to one axis's motor driver. ``send(mode, enable, setpoint)`` never raises:
+    a setpoint the frame cannot carry is refused (counted in ``refused``)."""
+
+    __slots__ = ("transport", "codec", "frame_id", "_counter", "refused")
+
+    def __init__(self, transport: Transport, axis: int):
+        self.transport = transport
+        self.codec = catalogue().for_axis("DRV_CMD", axis)
+        self.frame_id = self.codec.frame_id
+        self._counter = 0
+        self.refused = 0
+
+    def encode(self, mode: int, enable: bool, setpoint: float) -> bytes | None:
+        """The next command frame, or None (counted) if the setpoint does not fit."""
+        try:
+            data = self.codec.pack((mode, 1 if enable else 0, setpoint), self._counter)
+        except FrameError:
+            self.refused += 1
+            return None
+        self._counter = (self._counter + 1) & 0xFF
+        return data
+
+    def transmit(self, data: bytes | None) -> bool:
+        return data is not None and self.transport.send(self.frame_id, data)
+
+    def send(self, mode: int, enable: bool, setpoint: float) -> bool:
+        return self.transmit(self.encode(mode, enable, setpoint))
+
+
+class HostLink:
+    """The host's own frames: heartbeat and lock-step SYNC."""
+
+    def __init__(self, transport: Transport):
+        cat = catalogue()
+        self.transport = transport
+        self._hb, self._sync = cat["HOST_HEARTBEAT"], cat["SYNC"]
+        self._hb_counter = self._sync_counter = 0
+
+    def heartbeat(self, state: int) -> bool:
+        data = self._hb.pack((state,), self._hb_counter)
+        self._hb_counter = (self._hb_counter + 1) & 0xFF
+        return self.transport.send(self._hb.frame_id, data)
+
+    def sync(self, tick: int) -> bool:
+        data = self._sync.pack((tick & 0xFFFFFFFF,), self._sync_counter)
+        self._sync_counter = (self._sync_counter + 1) & 0xFF
+        return self.transport.send(self._sync.frame_id, data)
+
+
+class AxisDevices:
+    """The three devices of one axis as the host sees them."""
+
+    def __init__(self, transport: Transport, axis: int):
+        cat = catalogue()
+        self.axis = axis
+        self.encoder = SensorLink(cat.for_axis("ENC_POS", axis))
+        self.gyro = SensorLink(cat.for_axis("GYRO_RATE", axis))
+        self.feedback = DriverFeedbackLink(cat.for_axis("DRV_FB", axis))
+        self.command = DriverCommandLink(transport, axis)
+        self.heartbeats = {kind: _Receiver(cat.for_axis(f"{kind}_HEARTBEAT", axis))
+                           for kind in ("DRV", "ENC", "GYRO")}
+
+    def routes(self) -> dict:
+        r = {self.encoder.codec.frame_id: self.encoder.on_frame,
+             self.gyro.codec.frame_id: self.gyro.on_frame,
+             self.feedback.codec.frame_id: self.feedback.on_frame}
+        for rec in self.heartbeats.values():
+            r[rec.codec.frame_id] = lambda t, d, rec=rec: rec._accept(d)
+        return r
+
+
+class FrameRouter:
+    """Dispatches received frames by ID; unknown IDs are counted."""
+
+    def __init__(self):
+        self.routes: dict = {}
+        self.unknown = 0
+
+    def add(self, routes: dict) -> None:
+        self.routes.update(routes)
+
+    def __call__(self, t: float, frame_id: int, data: bytes) -> None:
+        handler = self.routes.get(frame_id)
+        if handler is None:
+            self.unknown += 1
+            return
+        handler(t, data)

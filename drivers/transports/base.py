@@ -1,0 +1,80 @@
+"""What every transport offers."""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import asdict, dataclass
+from typing import Callable
+
+FrameCallback = Callable[[float, int, bytes], None]
+
+
+@dataclass
+class TransportStats:
+    tx: int = 0
+    rx: int = 0
+    tx_errors: int = 0
+    rx_errors: int = 0      # error frames, malformed stream bytes, undecodable frames
+    last_error: str = ""
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class Transport:
+    """Base: a reader thread calling ``on_frame``; subclasses implement ``_read`` and ``_write``."""
+
+    name = "transport"
+
+    def __init__(self):
+        self.stats = TransportStats()
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self._on_frame: FrameCallback | None = None
+
+    def start(self, on_frame: FrameCallback) -> None:
+        self._on_frame = on_frame
+        self._running.set()
+        self._thread = threading.Thread(target=self._reader, name=f"{self.name}-rx", daemon=True)
+        self._thread.start()
+
+    def _reader(self) -> None:
+        while self._running.is_set():
+            try:
+                self._read()
+            except Exception as err:  # the reader must not die: count and go on
+                self.stats.rx_errors += 1
+                self.stats.last_error = f"{type(err).__name__}: {err}"
+                if not self._running.is_set():
+                    break
+
+    def _read(self) -> None:
+        raise NotImplementedError
+
+    def send(self, frame_id: int, data: bytes) -> bool:
+        try:
+            self._write(frame_id, data)
+        except Exception as err:
+            self.stats.tx_errors += 1
+            self.stats.last_error = f"{type(err).__name__}: {err}"
+            return False
+        self.stats.tx += 1
+        return True
+
+    def _write(self, frame_id: int, data: bytes) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        self._close()
+
+    def _close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

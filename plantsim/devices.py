@@ -1,0 +1,219 @@
+"""The simulator as a device set on a real bus: every axis's encoder, gyro and motor
+driver, speaking the protocol of :mod:`drivers.protocol` over a transport, exactly as the
+hardware does.
+
+Axis ``k`` of the turret (in file order) is bus index ``k``. Each period the simulator
+applies the drivers' commands to the physics, advances it, and sends every encoder and
+gyro reading; driver feedback and device heartbeats go out at their own rates.
+
+The driver is modelled like a real one:
+
+* it accepts a command frame only with a good CRC; bad ones are counted (fault bit 4);
+* ``MODE_OFF``, ``enable = 0``, or a tripped watchdog leave the bridge off: the current
+  loop holds 0 A (no torque) and the axis's holding brake, if it has one, engages;
+* host-heartbeat watchdog: no host heartbeat or command for ``host_timeout_s`` trips it
+  (fault bit 3). It stays tripped until the host, heard again, sends a command with
+  ``enable = 0``; only then can it enable again.
+
+Two modes: ``realtime`` (own 1 kHz deadline loop, wall clock) and ``lockstep`` (one period
+per SYNC frame: deterministic on a noisy machine). In lock-step, SYNC tick ``k`` makes the
+simulator advance once (for ``k > 0``) and send the readings of tick ``k``, whose frames
+carry ``k mod 256`` as their counter.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+from drivers.protocol import FrameError, MODE_CURRENT, MODE_OFF, MODE_VOLTAGE, catalogue
+from drivers.transports.base import Transport
+from turretd.config.schema import SimConfig, TurretConfig
+
+from .axis import CURRENT, VOLTAGE
+from .turret import TurretPlant
+
+FAULT_OVERCURRENT = 1 << 0
+FAULT_OVERTEMP = 1 << 1
+FAULT_BUS_VOLTAGE = 1 << 2
+FAULT_HOST_LOST = 1 << 3
+FAULT_BAD_COMMANDS = 1 << 4
+
+
+@dataclass
+class SimDriverState:
+    mode: int = MODE_OFF
+    enable: bool = False
+    setpoint: float = 0.0
+    last_command_s: float = -math.inf
+    watchdog_tripped: bool = False
+    bad_commands: int = 0
+    commands: int = 0
+    trips: int = 0
+    tripped_at_s: float | None = None
+
+
+@dataclass
+class SimStats:
+    ticks: int = 0
+    syncs: int = 0
+    overruns: int = 0
+    unknown_frames: int = 0
+    drivers: list[SimDriverState] = field(default_factory=list)
+
+
+class SimulatedTurret:
+    """Plant + devices on ``transport``. ``run(stop_event)`` until the event is set."""
+
+    def __init__(self, turret: TurretConfig, sim: SimConfig, transport: Transport, lockstep: bool,
+                 clock=time.monotonic):
+        self.turret = turret
+        self.sim = sim
+        self.transport = transport
+        self.lockstep = lockstep
+        self.clock = clock
+        self.plant = TurretPlant(turret)
+        self.names = self.plant.names
+        n = len(self.names)
+        cat = catalogue()
+        self._enc = [cat.for_axis("ENC_POS", k) for k in range(n)]
+        self._gyro = [cat.for_axis("GYRO_RATE", k) for k in range(n)]
+        self._fb = [cat.for_axis("DRV_FB", k) for k in range(n)]
+        self._hb = [[cat.for_axis(f"{kind}_HEARTBEAT", k) for kind in ("DRV", "ENC", "GYRO")]
+                    for k in range(n)]
+        self._cmd_ids = {cat.for_axis("DRV_CMD", k).frame_id: k for k in range(n)}
+        self._cmd_codecs = [cat.for_axis("DRV_CMD", k) for k in range(n)]
+        self._host_hb_id = cat["HOST_HEARTBEAT"].frame_id
+        self._sync = cat["SYNC"]
+        self.stats = SimStats(drivers=[SimDriverState() for _ in range(n)])
+        self.last_host_s = -math.inf
+        self._syncs: queue.Queue[int] = queue.Queue()
+        self._lock = threading.Lock()
+        self._hb_counter = 0
+        self._fb_every = max(1, round(1.0 / (sim.feedback_rate_hz * turret.period_s)))
+        self._hb_every = max(1, round(1.0 / (sim.heartbeat_rate_hz * turret.period_s)))
+        self.voltage_nominal = [turret.axes[name].driver.voltage_limit_v for name in self.names]
+
+    # -- reception (transport thread) ---------------------------------------------------
+    def on_frame(self, t: float, frame_id: int, data: bytes) -> None:
+        k = self._cmd_ids.get(frame_id)
+        if k is not None:
+            self._on_command(k, t, data)
+        elif frame_id == self._host_hb_id:
+            self.last_host_s = t
+        elif frame_id == self._sync.frame_id:
+            try:
+                (tick,), _ = self._sync.unpack(data)
+            except FrameError:
+                return
+            self._syncs.put(int(tick))
+        else:
+            self.stats.unknown_frames += 1
+
+    def _on_command(self, k: int, t: float, data: bytes) -> None:
+        d = self.stats.drivers[k]
+        try:
+            (mode, enable, setpoint), _ = self._cmd_codecs[k].unpack(data)
+        except FrameError:
+            d.bad_commands += 1
+            return
+        with self._lock:
+            d.commands += 1
+            d.last_command_s = t
+            d.mode, d.enable, d.setpoint = int(mode), bool(enable), setpoint
+            if d.watchdog_tripped and not d.enable and t - self.last_host_s < self.sim.host_timeout_s:
+                d.watchdog_tripped = False  # re-armed by an explicit disable from a live host
+
+    # -- the device side of one period -------------------------------------------------
+    def _outputs(self, now: float) -> tuple[list[int], list[float], list[bool]]:
+        modes, cmds, braked = [], [], []
+        timeout = self.sim.host_timeout_s
+        with self._lock:
+            for d in self.stats.drivers:
+                host_gone = now - self.last_host_s > timeout or now - d.last_command_s > timeout
+                if host_gone and d.enable and d.mode != MODE_OFF and not d.watchdog_tripped:
+                    d.watchdog_tripped = True
+                    d.trips += 1
+                    d.tripped_at_s = now
+                on = d.enable and not d.watchdog_tripped and d.mode != MODE_OFF
+                braked.append(not on)
+                if on and d.mode == MODE_VOLTAGE:
+                    modes.append(VOLTAGE)
+                    cmds.append(d.setpoint)
+                elif on and d.mode == MODE_CURRENT:
+                    modes.append(CURRENT)
+                    cmds.append(d.setpoint)
+                else:
+                    modes.append(CURRENT)  # bridge off: no current, no torque
+                    cmds.append(0.0)
+        return modes, cmds, braked
+
+    def driver_output_on(self, k: int) -> bool:
+        d = self.stats.drivers[k]
+        return d.enable and not d.watchdog_tripped and d.mode != MODE_OFF
+
+    def _send_readings(self, tick: int) -> None:
+        send = self.transport.send
+        counter = tick & 0xFF
+        p = self.plant
+        for k in range(len(self.names)):
+            enc = self._enc[k]
+            gyro = self._gyro[k]
+            send(enc.frame_id, enc.pack((_clamp(p.read_encoder(k), 214.7), 0), counter))
+            send(gyro.frame_id, gyro.pack((_clamp(p.read_gyro(k), 214.7), 0), counter))
+        if tick % self._fb_every == 0:
+            for k in range(len(self.names)):
+                d = self.stats.drivers[k]
+                faults = (FAULT_HOST_LOST if d.watchdog_tripped else 0) | (
+                    FAULT_BAD_COMMANDS if d.bad_commands else 0)
+                fb = self._fb[k]
+                send(fb.frame_id, fb.pack((_clamp(p.axes[k].i, 32.7), self.voltage_nominal[k], 30, faults),
+                                          (tick // self._fb_every) & 0xFF))
+        if tick % self._hb_every == 0:
+            for k in range(len(self.names)):
+                for codec in self._hb[k]:
+                    send(codec.frame_id, codec.pack((1,), self._hb_counter))
+            self._hb_counter = (self._hb_counter + 1) & 0xFF
+
+    def step(self, now: float) -> None:
+        """Advance the physics one period with the drivers' outputs."""
+        modes, cmds, braked = self._outputs(now)
+        self.plant.step(modes, cmds, braked)
+        self.stats.ticks += 1
+
+    # -- loops --------------------------------------------------------------------------
+    def run(self, stop: threading.Event) -> None:
+        self.transport.start(self.on_frame)
+        if self.lockstep:
+            self._run_lockstep(stop)
+        else:
+            self._run_realtime(stop)
+
+    def _run_realtime(self, stop: threading.Event) -> None:
+        from turretd.daemon.timing import DeadlineTimer
+        timer = DeadlineTimer(self.turret.period_s)
+        self._send_readings(0)
+        while not stop.is_set():
+            wake = timer.wait()
+            self.stats.overruns += wake.missed
+            self.step(self.clock())
+            self._send_readings(self.plant.tick)
+
+    def _run_lockstep(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            try:
+                tick = self._syncs.get(timeout=0.05)
+            except queue.Empty:
+                self._outputs(self.clock())  # keep the watchdog honest while idle
+                continue
+            self.stats.syncs += 1
+            if tick > 0:
+                self.step(self.clock())
+            self._send_readings(tick)
+
+
+def _clamp(x: float, lim: float) -> float:
+    return lim if x > lim else (-lim if x < -lim else x)

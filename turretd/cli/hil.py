@@ -1,0 +1,69 @@
+"""``turretd sim`` and ``turretd run``: the two halves of a HIL set-up."""
+
+from __future__ import annotations
+
+import click
+
+from ..config.load import load_hil
+from ..report import fmt
+
+
+def config_option(f):
+    return click.option("--config", "config_path", type=click.Path(dir_okay=False), required=True,
+                        help="HIL/daemon configuration (e.g. configs/hil.toml)")(f)
+
+
+def lockstep_option(f):
+    return click.option("--lockstep/--realtime", "lockstep", default=None,
+                        help="override loop.lockstep of the configuration")(f)
+
+
+@click.command("sim")
+@config_option
+@lockstep_option
+def sim_cmd(config_path, lockstep):
+    """Play every device of the turret on the configured bus, in real time or lock-step."""
+    from ..daemon.runner import run_sim
+    cfg = load_hil(config_path)
+    stats = run_sim(cfg, cfg.loop.lockstep if lockstep is None else lockstep,
+                    ready=lambda s: click.echo(s, nl=True) or __import__("sys").stdout.flush())
+    click.echo(f"turretd sim: stopped after {stats['ticks']} ticks; watchdog trips {stats['watchdog_trips']}")
+
+
+@click.command("run")
+@config_option
+@lockstep_option
+@click.option("--result", "result_path", type=click.Path(dir_okay=False), default=None,
+              help="write the run's result (metrics, timing, faults) as JSON")
+@click.option("--json", "as_json", is_flag=True, help="print the result as one JSON object")
+def run_cmd(config_path, lockstep, result_path, as_json):
+    """Run the control daemon: connect to the devices, run the profile, rest, disable."""
+    from ..daemon.runner import dump, run_daemon
+    cfg = load_hil(config_path)
+    result = run_daemon(cfg, lockstep)
+    text = dump(result)
+    if result_path:
+        with open(result_path, "w") as f:
+            f.write(text)
+    if as_json:
+        click.echo(text)
+        return
+    click.echo(summary(result))
+
+
+def summary(result: dict) -> str:
+    lines = [f"{result['mode']} run over {result['transport_name']}: {result['cycles']} cycles, "
+             f"{result['loop']['missed_cycles']} missed"]
+    lat, comp = result["loop"]["lateness_us"], result["compute_us"]
+    if result["mode"] == "realtime":
+        lines.append(f"wake-up lateness µs: p50 {fmt(lat['p50'])}, p99 {fmt(lat['p99'])}, "
+                     f"p99.9 {fmt(lat['p999'])}, max {fmt(lat['max'])}")
+    lines.append(f"compute per cycle µs: p50 {fmt(comp['p50'])}, p99 {fmt(comp['p99'])}")
+    for name, ax in result["axes"].items():
+        if "overshoot_pct" in ax:
+            lines.append(f"axis {name}: step {fmt(ax['amplitude_rad'])} rad, overshoot {fmt(ax['overshoot_pct'])} %, "
+                         f"rise {fmt(ax['rise_time_s'])} s, settling {fmt(ax['settling_time_s'])} s, "
+                         f"steady-state error {fmt(ax['steady_state_error'])} rad")
+        if ax["fault"]:
+            lines.append(f"axis {name}: FAULT {ax['fault']}")
+    return "\n".join(lines)

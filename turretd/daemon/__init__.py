@@ -1,0 +1,1 @@
+"""The daemon: deadline timing, real-time setup, the control loop, HIL orchestration."""

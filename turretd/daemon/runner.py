@@ -1,0 +1,88 @@
+"""Running the two halves of a HIL set-up: the simulator and the daemon."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import threading
+import time
+
+from drivers.transports.factory import open_bus
+from turretd.config.schema import HilConfig
+
+from . import realtime
+from .loop import Daemon
+
+
+def _stop_on_signals() -> threading.Event:
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, handler)
+    return stop
+
+
+def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
+    """Play the turret's devices until SIGTERM/SIGINT; return the simulator's counters."""
+    from plantsim.devices import SimulatedTurret
+    from plantsim.hub import RemoteHub
+    stop = _stop_on_signals()
+    hub = RemoteHub(cfg.sim.hub, cfg.sim.bus) if cfg.sim.hub is not None else None
+    transport = open_bus(cfg.sim.bus)
+    sim = SimulatedTurret(cfg.turret, cfg.sim, transport, lockstep)
+    try:
+        if hub is not None:
+            hub.start()
+        where = hub.url if hub is not None else f"{cfg.sim.bus.interface}:{cfg.sim.bus.channel}"
+        ready(f"turretd sim: ready, {len(sim.names)} axes ({', '.join(sim.names)}), "
+              f"{'lock-step' if lockstep else 'real time'}, serving {where}")
+        sim.run(stop)
+    finally:
+        transport.close()
+        if hub is not None:
+            hub.close()
+    return {"ticks": sim.stats.ticks, "syncs": sim.stats.syncs, "overruns": sim.stats.overruns,
+            "watchdog_trips": [d.trips for d in sim.stats.drivers],
+            "bad_commands": [d.bad_commands for d in sim.stats.drivers]}
+
+
+def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print(s, file=sys.stderr)) -> dict:
+    """Connect, wait for the devices, run the profile, bring the axes to rest, disable."""
+    lockstep = cfg.loop.lockstep if lockstep is None else lockstep
+    stop = _stop_on_signals()
+    # A helper thread holding the GIL delays the loop by up to the switch interval (5 ms by
+    # default): make the interpreter hand it over sooner.
+    sys.setswitchinterval(2e-4)
+    transport = open_bus(cfg.bus)
+    daemon = Daemon(cfg, transport)
+    rt = None
+    try:
+        daemon.start()  # the reader thread starts before the loop raises its priority
+        daemon.wait_for_devices(cfg.loop.startup_timeout_s, lockstep)
+        if not lockstep:
+            lc = cfg.loop
+            rt = realtime.apply(lc.scheduler, lc.priority, lc.cpu_affinity, lc.lock_memory,
+                                lc.cpu_dma_latency, 1.0 / lc.rate_hz)
+            for note in rt.notes:
+                log(f"turretd run: {note}")
+        daemon.enable_all()
+        started = time.monotonic()
+        (daemon.run_lockstep if lockstep else daemon.run_realtime)(stop)
+        wall = time.monotonic() - started
+    finally:
+        daemon.disable_all()
+        realtime.release()
+        transport.close()
+    result = daemon.result()
+    result["mode"] = "lockstep" if lockstep else "realtime"
+    result["wall_s"] = wall
+    result["realtime"] = rt.as_dict() if rt else None
+    return result
+
+
+def dump(result: dict) -> str:
+    return json.dumps(result, default=float)
