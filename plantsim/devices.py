@@ -95,6 +95,8 @@ class SimulatedTurret:
         self._hb_counter = 0
         self._fb_every = max(1, round(1.0 / (sim.feedback_rate_hz * turret.period_s)))
         self._hb_every = max(1, round(1.0 / (sim.heartbeat_rate_hz * turret.period_s)))
+        self._readings_tick = -1
+        self._readings: list[tuple[bytes, bytes]] = []
         self.voltage_nominal = [turret.axes[name].driver.voltage_limit_v for name in self.names]
 
     # -- reception (transport thread) ---------------------------------------------------
@@ -159,11 +161,15 @@ class SimulatedTurret:
         send = self.transport.send
         counter = tick & 0xFF
         p = self.plant
-        for k in range(len(self.names)):
-            enc = self._enc[k]
-            gyro = self._gyro[k]
-            send(enc.frame_id, enc.pack((_clamp(p.read_encoder(k), 214.7), 0), counter))
-            send(gyro.frame_id, gyro.pack((_clamp(p.read_gyro(k), 214.7), 0), counter))
+        if tick != self._readings_tick:
+            # Sample each sensor once per tick: a repeated SYNC resends, it does not resample.
+            self._readings = [(self._enc[k].pack((_clamp(p.read_encoder(k), 214.7), 0), counter),
+                               self._gyro[k].pack((_clamp(p.read_gyro(k), 214.7), 0), counter))
+                              for k in range(len(self.names))]
+            self._readings_tick = tick
+        for k, (enc_frame, gyro_frame) in enumerate(self._readings):
+            send(self._enc[k].frame_id, enc_frame)
+            send(self._gyro[k].frame_id, gyro_frame)
         if tick % self._fb_every == 0:
             for k in range(len(self.names)):
                 d = self.stats.drivers[k]

@@ -27,6 +27,7 @@ class Transport:
     name = "transport"
 
     def __init__(self):
+        self.helper_priority = 0  # SCHED_FIFO priority of this transport's threads; 0 = as created
         self.stats = TransportStats()
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
@@ -38,7 +39,17 @@ class Transport:
         self._thread = threading.Thread(target=self._reader, name=f"{self.name}-rx", daemon=True)
         self._thread.start()
 
+    def _thread_init(self) -> None:
+        """Run first in each of this transport's threads: apply ``helper_priority``."""
+        if self.helper_priority > 0:
+            import os
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.helper_priority))
+            except OSError as err:
+                self.stats.last_error = f"helper priority refused: {err.strerror}"
+
     def _reader(self) -> None:
+        self._thread_init()
         while self._running.is_set():
             try:
                 self._read()

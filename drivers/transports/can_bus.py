@@ -39,12 +39,15 @@ class CanTransport(Transport):
         self._queue: queue.SimpleQueue | None = None
         self._queue_bound = send_queue_frames
         self._sender: threading.Thread | None = None
+        self._started = threading.Event()
         if send_thread:
             self._queue = queue.SimpleQueue()
             self._sender = threading.Thread(target=self._send_loop, name=f"{self.name}-tx", daemon=True)
             self._sender.start()
 
     def _send_loop(self) -> None:
+        self._started.wait()  # the priority is set by the owner before start()
+        self._thread_init()
         q = self._queue
         while True:
             item = q.get()
@@ -57,6 +60,10 @@ class CanTransport(Transport):
             except Exception as err:
                 self.stats.tx_errors += 1
                 self.stats.last_error = f"{type(err).__name__}: {err}"
+
+    def start(self, on_frame) -> None:
+        super().start(on_frame)
+        self._started.set()
 
     def send(self, frame_id: int, data: bytes) -> bool:
         q = self._queue

@@ -1,4 +1,4 @@
-"""``turretd demo``: the main job on the built-in simulator."""
+"""``turretd demo``: the main job on the built-in simulator, hardware-in-the-loop."""
 
 from __future__ import annotations
 
@@ -6,25 +6,34 @@ import json
 
 import click
 
-from ..config.load import load_turret
-from ..report import metrics_table, result_json
-from ..steptest import StepSpec, run_step
-from .options import ANGLE
+from ..config.load import config_dir
+from ..report import fmt
 
 
 @click.command("demo")
-@click.option("--turret", default="geared-50kg", show_default=True, help="turret preset or TOML file")
-@click.option("--amplitude", type=ANGLE, default="5deg", show_default=True, help="step on every axis")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
+              help="HIL configuration (default: configs/hil.toml)")
+@click.option("--lockstep", is_flag=True, help="deterministic: the simulator advances one period per SYNC")
+@click.option("--timeout", "timeout_s", type=float, default=120.0, show_default=True,
+              help="give up after this many seconds")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def demo_cmd(turret, amplitude, as_json):
-    """Step every axis of the turret on the simulator and print the metrics.
-
-    Runs offline (plant and controllers in one process, simulated time).
-    """
-    cfg = load_turret(turret)
-    result = run_step(cfg, StepSpec(amplitude, 5.0, tuple(cfg.axes)))
+def demo_cmd(config_path, lockstep, timeout_s, as_json):
+    """Start the simulator and the daemon as two processes on a cross-process virtual CAN bus,
+    step both axes, print the metrics, and stop both."""
+    from ..hil_demo import run_demo
+    config = config_path or str(config_dir() / "hil.toml")
+    result = run_demo(config, lockstep, timeout_s)
     if as_json:
-        out = result_json(result)
-        click.echo(json.dumps({"mode": "offline", "turret": cfg.name, "axes": out["axes"]}))
-    else:
-        click.echo(metrics_table(result))
+        click.echo(json.dumps(result, default=float))
+        return
+    from .hil import summary
+    click.echo(result["simulator"]["ready"])
+    click.echo(summary(result))
+    click.echo(result["simulator"]["stopped"])
+    names = list(result["axes"])
+    keys = [("overshoot_pct", "overshoot [%]"), ("peak_time_s", "peak time [s]"),
+            ("rise_time_s", "rise time [s]"), ("settling_time_s", "settling time [s]"),
+            ("steady_state_error", "steady-state error [rad]"), ("iae", "IAE [rad·s]")]
+    click.echo(f"{'metric':<28}" + "".join(f"{n:>14}" for n in names))
+    for key, label in keys:
+        click.echo(f"{label:<28}" + "".join(f"{fmt(result['axes'][n].get(key)):>14}" for n in names))

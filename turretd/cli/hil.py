@@ -2,15 +2,24 @@
 
 from __future__ import annotations
 
+import sys
+
 import click
 
-from ..config.load import load_hil
+from ..config.load import load_hil, with_port
 from ..report import fmt
 
 
 def config_option(f):
+    f = click.option("--port", type=int, default=None,
+                     help="override the hub port (and the daemon's remote channel)")(f)
     return click.option("--config", "config_path", type=click.Path(dir_okay=False), required=True,
                         help="HIL/daemon configuration (e.g. configs/hil.toml)")(f)
+
+
+def load(config_path: str, port: int | None):
+    cfg = load_hil(config_path)
+    return with_port(cfg, port) if port is not None else cfg
 
 
 def lockstep_option(f):
@@ -21,13 +30,17 @@ def lockstep_option(f):
 @click.command("sim")
 @config_option
 @lockstep_option
-def sim_cmd(config_path, lockstep):
+def sim_cmd(config_path, port, lockstep):
     """Play every device of the turret on the configured bus, in real time or lock-step."""
     from ..daemon.runner import run_sim
-    cfg = load_hil(config_path)
-    stats = run_sim(cfg, cfg.loop.lockstep if lockstep is None else lockstep,
-                    ready=lambda s: click.echo(s, nl=True) or __import__("sys").stdout.flush())
+    cfg = load(config_path, port)
+    stats = run_sim(cfg, cfg.loop.lockstep if lockstep is None else lockstep, ready=_say)
     click.echo(f"turretd sim: stopped after {stats['ticks']} ticks; watchdog trips {stats['watchdog_trips']}")
+
+
+def _say(line: str) -> None:
+    click.echo(line)
+    sys.stdout.flush()
 
 
 @click.command("run")
@@ -36,10 +49,10 @@ def sim_cmd(config_path, lockstep):
 @click.option("--result", "result_path", type=click.Path(dir_okay=False), default=None,
               help="write the run's result (metrics, timing, faults) as JSON")
 @click.option("--json", "as_json", is_flag=True, help="print the result as one JSON object")
-def run_cmd(config_path, lockstep, result_path, as_json):
+def run_cmd(config_path, port, lockstep, result_path, as_json):
     """Run the control daemon: connect to the devices, run the profile, rest, disable."""
     from ..daemon.runner import dump, run_daemon
-    cfg = load_hil(config_path)
+    cfg = load(config_path, port)
     result = run_daemon(cfg, lockstep)
     text = dump(result)
     if result_path:

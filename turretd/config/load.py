@@ -168,3 +168,17 @@ def load_hil(path: str | Path):
                                                           f"profile ({raw.profile.duration_s} s)", src)
     _check_loopback(raw, src)
     return msgspec.structs.replace(raw, turret=turret)
+
+
+def with_port(cfg, port: int):
+    """``cfg`` with the simulator's hub on ``port`` and the daemon's remote channel pointing at it."""
+    if not 1 <= port <= 65535:
+        raise ConfigError("--port", f"must be within 1..65535, got {port}")
+    rep = msgspec.structs.replace
+    sim = cfg.sim if cfg.sim.hub is None else rep(cfg.sim, hub=rep(cfg.sim.hub, port=port))
+    bus = cfg.bus
+    if bus.interface == "remote":
+        from urllib.parse import urlparse
+        host = urlparse(bus.channel).hostname or "127.0.0.1"
+        bus = rep(bus, channel=f"ws://{host}:{port}/")
+    return rep(cfg, sim=sim, bus=bus)

@@ -224,6 +224,11 @@ class LoopConfig(_Base, kw_only=True):
     lockstep: bool = False
     scheduler: Literal["fifo", "rr", "deadline", "other"] = "fifo"
     priority: Annotated[int, Meta(ge=1, le=99, description="real-time priority")] = 80
+    helper_priority: Annotated[int, Meta(ge=0, le=99, description=(
+        "SCHED_FIFO priority of the transport's reader and sender threads (0 = leave them "
+        "SCHED_OTHER). They hold the GIL while they decode and encode frames; below the loop "
+        "but above other processes, they cannot be preempted while the loop waits for it. On a 2-core "
+        "machine shared with the simulator this starved the simulator: off by default"))] = 0
     cpu_affinity: list[Annotated[int, Meta(ge=0)]] = []
     lock_memory: bool = True
     cpu_dma_latency: bool = True

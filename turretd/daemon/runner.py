@@ -50,16 +50,25 @@ def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
             "bad_commands": [d.bad_commands for d in sim.stats.drivers]}
 
 
-def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print(s, file=sys.stderr)) -> dict:
-    """Connect, wait for the devices, run the profile, bring the axes to rest, disable."""
+def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print(s, file=sys.stderr),
+               transport=None, stop: threading.Event | None = None) -> dict:
+    """Connect, wait for the devices, run the profile, bring the axes to rest, disable.
+
+    ``transport`` and ``stop`` may be given (tests, embedding); otherwise the configured bus
+    is opened and SIGTERM/SIGINT stop the run.
+    """
     lockstep = cfg.loop.lockstep if lockstep is None else lockstep
-    stop = _stop_on_signals()
+    if stop is None:
+        stop = _stop_on_signals()
     # A helper thread holding the GIL delays the loop by up to the switch interval (5 ms by
     # default): make the interpreter hand it over sooner.
     sys.setswitchinterval(2e-4)
-    transport = open_bus(cfg.bus)
+    transport = transport or open_bus(cfg.bus)
+    if not lockstep:
+        transport.helper_priority = cfg.loop.helper_priority
     daemon = Daemon(cfg, transport)
     rt = None
+    wall = 0.0
     try:
         daemon.start()  # the reader thread starts before the loop raises its priority
         daemon.wait_for_devices(cfg.loop.startup_timeout_s, lockstep)
@@ -75,13 +84,23 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
         wall = time.monotonic() - started
     finally:
         daemon.disable_all()
-        realtime.release()
+        if rt is not None:
+            realtime.release()
+            _reset_scheduler()
         transport.close()
     result = daemon.result()
     result["mode"] = "lockstep" if lockstep else "realtime"
     result["wall_s"] = wall
     result["realtime"] = rt.as_dict() if rt else None
     return result
+
+
+def _reset_scheduler() -> None:
+    import os
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except OSError:
+        pass
 
 
 def dump(result: dict) -> str:

@@ -1,0 +1,89 @@
+"""The HIL demo: simulator and daemon as separate processes on a cross-process CAN bus.
+
+Starts ``turretd sim`` (which serves its virtual bus on a free loopback port through
+python-can-remote), waits for it to say it is ready, runs ``turretd run`` against it,
+collects the daemon's result, and stops the simulator with SIGTERM. Everything is bounded
+in time and stops by itself.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from .errors import TurretdError
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "turretd.cli.main", *args]
+
+
+def run_demo(config: str, lockstep: bool, timeout_s: float = 120.0, port: int | None = None) -> dict:
+    port = port or free_port()
+    mode = "--lockstep" if lockstep else "--realtime"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    with tempfile.TemporaryDirectory(prefix="turretd-demo-") as tmp:
+        result_path = Path(tmp) / "result.json"
+        sim = subprocess.Popen(_cmd("sim", "--config", config, "--port", str(port), mode),
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        try:
+            ready = _await_ready(sim, min(30.0, timeout_s))
+            daemon = subprocess.run(_cmd("run", "--config", config, "--port", str(port), mode,
+                                         "--result", str(result_path)),
+                                    capture_output=True, text=True, timeout=timeout_s, env=env)
+            if daemon.returncode != 0:
+                raise TurretdError(f"the daemon failed (exit {daemon.returncode}): "
+                                   f"{daemon.stderr.strip() or daemon.stdout.strip()}")
+            result = json.loads(result_path.read_text())
+        except subprocess.TimeoutExpired as err:
+            raise TurretdError(f"the daemon did not finish within {timeout_s:g} s") from err
+        finally:
+            sim_out = _stop(sim)
+    result["transport"] = result.get("transport_name")
+    result["simulator"] = {"ready": ready, "stopped": sim_out}
+    return result
+
+
+def _await_ready(proc: subprocess.Popen, timeout_s: float) -> str:
+    lines: list[str] = []
+    got = threading.Event()
+
+    def reader():
+        for line in proc.stdout:
+            lines.append(line.rstrip())
+            if "ready" in line:
+                got.set()
+                return
+
+    threading.Thread(target=reader, daemon=True).start()
+    if not got.wait(timeout_s):
+        err = proc.stderr.read() if proc.poll() is not None else ""
+        raise TurretdError(f"the simulator did not become ready within {timeout_s:g} s: "
+                           f"{err.strip() or ' '.join(lines) or 'no output'}")
+    return lines[-1]
+
+
+def _stop(proc: subprocess.Popen) -> str:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    rest = proc.stdout.read() if proc.stdout else ""
+    return rest.strip().splitlines()[-1] if rest.strip() else f"exit {proc.returncode}"
