@@ -1,0 +1,81 @@
+"""End to end across processes: ``turretd demo`` (simulator + daemon over python-can-remote
+on loopback). Bounded in time; they stop by themselves."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from turretd.config.load import config_dir
+
+KEYS = {"overshoot_pct", "peak_time_s", "rise_time_s", "settling_time_s", "steady_state_error", "iae"}
+
+
+def _short_config(tmp_path, lockstep: bool, duration: float = 2.0) -> str:
+    text = (config_dir() / "hil.toml").read_text()
+    text = text.replace("duration_s = 5.0", f"duration_s = {duration}")
+    text = text.replace("lockstep = false", f"lockstep = {'true' if lockstep else 'false'}")
+    text = text.replace('turret = "geared-50kg"', f'turret = "{config_dir() / "turrets" / "geared-50kg.toml"}"')
+    p = tmp_path / "hil.toml"
+    p.write_text(text)
+    return str(p)
+
+
+def _demo(*args, timeout=240):
+    out = subprocess.run([sys.executable, "-m", "turretd.cli.main", "demo", *args], capture_output=True,
+                         text=True, timeout=timeout)
+    assert out.returncode == 0, out.stderr
+    return out
+
+
+def test_demo_lockstep_json_contract(tmp_path):
+    out = _demo("--config", _short_config(tmp_path, True, duration=3.0), "--lockstep", "--json")
+    r = json.loads(out.stdout)
+    assert r["transport"].startswith("can:remote:ws://127.0.0.1:")
+    assert r["mode"] == "lockstep"
+    for name in ("az", "el"):
+        ax = r["axes"][name]
+        assert KEYS <= set(ax)
+        assert ax["fault"] is None
+        assert ax["amplitude_rad"] == pytest.approx(0.0872664626)
+        assert 0 <= ax["overshoot_pct"] < 10 and ax["settled"]
+        assert ax["links"]["encoder"]["crc_errors"] == 0
+    assert "stopped after" in r["simulator"]["stopped"]
+    assert "watchdog trips [0, 0]" in r["simulator"]["stopped"]
+
+
+def test_demo_realtime_runs_and_stops_cleanly(tmp_path):
+    out = _demo("--config", _short_config(tmp_path, False))
+    assert "realtime run over can:remote:ws://127.0.0.1:" in out.stdout
+    assert "axis az: step" in out.stdout and "axis el: step" in out.stdout
+    assert "turretd sim: stopped after" in out.stdout
+
+
+def test_run_without_a_simulator_fails_clearly(tmp_path):
+    cfg = _short_config(tmp_path, True).replace("hil.toml", "hil.toml")
+    text = open(cfg).read().replace("stale_after_s = 0.15", "stale_after_s = 0.15\nstartup_timeout_s = 0.5")
+    open(cfg, "w").write(text)
+    out = subprocess.run([sys.executable, "-m", "turretd.cli.main", "run", "--config", cfg, "--port", "1"],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert "cannot open CAN interface 'remote'" in out.stderr
+
+
+def test_bad_hil_config_fails_at_start_with_the_key_path(tmp_path):
+    cfg = _short_config(tmp_path, True)
+    text = open(cfg).read().replace('axis = "el"', 'axis = "roll"')
+    open(cfg, "w").write(text)
+    out = subprocess.run([sys.executable, "-m", "turretd.cli.main", "run", "--config", cfg],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert "profile.moves[1].axis: 'roll' is not an axis of turret 'geared-50kg'" in out.stderr
+
+
+def test_non_loopback_hub_is_refused_unless_allowed(tmp_path):
+    cfg = _short_config(tmp_path, True)
+    text = open(cfg).read().replace('hub = { host = "127.0.0.1", port = 54701 }', 'hub = { host = "0.0.0.0", port = 54701 }')
+    open(cfg, "w").write(text)
+    out = subprocess.run([sys.executable, "-m", "turretd.cli.main", "sim", "--config", cfg],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "sim.hub.host: '0.0.0.0' is not a loopback address" in out.stderr
