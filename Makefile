@@ -27,6 +27,8 @@ paper: $(STAMP)
 	$(VENV)/bin/turretd paper
 
 bench: $(STAMP)
+	@command -v cyclictest >/dev/null || apt-get install -y -q rt-tests >/dev/null || \
+	  echo "cyclictest (Debian rt-tests) not installed: the loop benchmark runs without its baseline"
 	$(PY) -m bench
 
 clean:

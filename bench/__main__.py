@@ -1,115 +1,97 @@
-"""``python -m bench``: offline simulation speed and control-law cost, with baselines.
+"""``python -m bench`` (also ``turretd bench``): every benchmark, each beside its baseline.
 
-* real-time factor of 60 s step tests (1 kHz control, 10 kHz physics), with the compiled
-  physics and, as the baseline in the same run, with ``TURRETD_NO_JIT=1`` (pure Python);
-* cost of one Kalman predictor step: our float implementation vs filterpy's KalmanFilter.
+* loop wake-up lateness of the daemon at 1 kHz and 2 kHz with the simulator running, beside
+  cyclictest under the same load in the same invocation (bench/loop.py);
+* compute time per cycle for both axes and its breakdown (read, control, encode, send; the
+  decode of received frames happens on the reader thread and is timed apart);
+* frames per second through the virtual, remote (python-can-remote) and serial transports;
+* offline step-test speed, compiled vs pure-Python physics, and our Kalman step vs filterpy.
 
-Prints a table, or one JSON object with ``--json``. Numbers vary 2-4x between runs on
-these machines: read the ratios.
+Numbers move 2-4x between runs on these machines: compare within one run.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import statistics
-import subprocess
 import sys
-import time
-
-CASES = [
-    ("paper-bare az, paper structure, Kalman+PI", "paper-bare", "paper", ("az",), None),
-    ("geared-50kg az, cascade, Kalman+PI", "geared-50kg", "cascade", ("az",), None),
-    ("geared-50kg az+el, cascade, Kalman+PI", "geared-50kg", "cascade", ("az", "el"), None),
-    ("geared-50kg az+el, cascade, sea state 5.5", "geared-50kg", "cascade", ("az", "el"), 5.5),
-]
 
 
-def rtf_case(turret: str, structure: str, axes: tuple[str, ...], sea_state, duration: float,
-             repeats: int) -> dict:
-    from turretd.config import load_turret
-    from turretd.control.build import ControllerChoice
-    from turretd.overrides import with_overrides
-    from turretd.steptest import StepSpec, run_step
-    cfg = with_overrides(load_turret(turret), sea_state=sea_state)
-    spec = StepSpec(0.05, duration, axes)
-    choice = ControllerChoice(structure=structure)
-    run_step(cfg, StepSpec(0.05, 0.1, axes), choice)  # warm-up (compiles the physics)
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        run_step(cfg, spec, choice)
-        times.append(time.perf_counter() - t)
-    med = statistics.median(times)
-    return {"wall_s": med, "rtf": duration / med}
+def run(loop_s: float = 30.0, rates=(1000.0, 2000.0), offline_s: float = 60.0, repeats: int = 3,
+        offline: bool = True) -> dict:
+    from . import loop as loop_bench
+    from . import transports
+    out: dict = {}
+    out["loops"] = [loop_bench.loop_case(r, loop_s) for r in rates]
+    first = out["loops"][0]
+    out["loop"] = {k: first[k] for k in ("rate_hz", "lateness_us", "cyclictest_lateness_us",
+                                         "p99_ratio_to_cyclictest", "missed_cycles", "cycles", "duration_s")}
+    out["compute_us"] = first["compute_us"]
+    out["stages_us"] = first["stages_us"]
+    out["decode_us"] = transports.decode_cost_us()
+    out["cycle_work_cold_vs_warm"] = transports.cold_vs_warm_us()
+    out["transports_fps"] = {"virtual": transports.virtual(), "remote": transports.remote(),
+                             "serial_pty": transports.serial_pty()}
+    if offline:
+        from . import offline as offline_bench
+        out.update(offline_bench.run(offline_s, repeats))
+    return out
 
 
-def _child(args) -> None:
-    case = CASES[args.child]
-    print(json.dumps(rtf_case(case[1], case[2], case[3], case[4], args.duration, args.repeats)))
+def _f(x, d=1):
+    return "—" if x is None else f"{x:.{d}f}"
 
 
-def kalman_cost(n: int) -> dict:
-    import numpy as np
-    from filterpy.kalman import KalmanFilter
+def table(r: dict) -> str:
+    lines = ["loop wake-up lateness [µs] with the simulator running, beside cyclictest (same load, same run)",
+             f"{'rate':>7} {'':<10}{'p50':>9}{'p99':>9}{'p99.9':>9}{'max':>9}{'missed':>8}{'p99 ratio':>11}"]
+    for c in r["loops"]:
+        ct = c["cyclictest_lateness_us"] or {}
+        la = c["lateness_us"]
+        lines.append(f"{c['rate_hz']:>5.0f}Hz {'turretd':<10}{_f(la['p50']):>9}{_f(la['p99']):>9}"
+                     f"{_f(la['p999']):>9}{_f(la['max']):>9}{c['missed_cycles']:>8}"
+                     f"{_f(c['p99_ratio_to_cyclictest'], 2):>11}")
+        lines.append(f"{'':>7} {'cyclictest':<10}{_f(ct.get('p50')):>9}{_f(ct.get('p99')):>9}"
+                     f"{_f(ct.get('p999')):>9}{_f(ct.get('max')):>9}")
+    lines.append("")
+    lines.append("compute per cycle, both axes [µs]  p50 / p99")
+    for c in r["loops"]:
+        st = c["stages_us"]
+        lines.append(f"  {c['rate_hz']:.0f} Hz: total {_f(c['compute_us']['p50'])} / {_f(c['compute_us']['p99'])}; "
+                     + ", ".join(f"{k} {_f(v['p50'])} / {_f(v['p99'])}" for k, v in st.items()))
+    lines.append(f"  decode of one received frame (reader thread): {_f(r['decode_us'], 2)} µs")
+    cw = r["cycle_work_cold_vs_warm"]
+    lines.append(f"  laws + command encoding of both axes, no I/O: {_f(cw['warm_us'])} µs back to back, "
+                 f"{_f(cw['cold_p50_us'])} / {_f(cw['cold_p99_us'])} µs (p50 / p99) once per 1 ms sleep")
+    lines.append("")
+    lines.append("transport throughput [frames/s]: " + ", ".join(
+        f"{k} {v:,.0f}" for k, v in r["transports_fps"].items()))
+    if "offline" in r:
+        lines.append("")
+        lines.append(f"offline step tests, {r['offline'][0]['duration_s']:g} s simulated, 1 kHz control, 10 kHz physics")
+        lines.append(f"{'case':<46}{'compiled RTF':>14}{'pure-Python RTF':>17}{'ratio':>8}")
+        for row in r["offline"]:
+            c, p = row["compiled"]["rtf"], row["python"]["rtf"]
+            lines.append(f"{row['case']:<46}{c:>13.0f}x{p:>16.0f}x{c / p:>8.2f}")
+        k = r["kalman_step"]
+        lines.append(f"Kalman predictor step: ours {k['ours_us']:.2f} µs, filterpy {k['filterpy_us']:.2f} µs "
+                     f"({k['speedup']:.0f}x)")
+    return "\n".join(lines)
 
-    from turretd.control.kalman import ConstantVelocityKalman, KalmanSettings, measurement_noise, process_noise
-    dt, q, sigma = 1e-3, 1e3, 1e-4
-    ys = np.random.default_rng(0).standard_normal(n).tolist()
-    fast = ConstantVelocityKalman(KalmanSettings(q, sigma))
-    t = time.perf_counter()
-    for y in ys:
-        fast.update(y, dt)
-    ours = (time.perf_counter() - t) / n
-    kf = KalmanFilter(dim_x=2, dim_z=2)
-    kf.F = np.array([[1, dt], [0, 1]])
-    kf.H = np.eye(2)
-    qq, rr = process_noise(q, dt), measurement_noise(sigma, dt)
-    kf.Q = np.array([[qq[0], qq[1]], [qq[1], qq[2]]])
-    kf.R = np.array([[rr[0], rr[1]], [rr[1], rr[2]]])
-    prev = 0.0
-    t = time.perf_counter()
-    for y in ys:
-        kf.predict()
-        kf.update(np.array([y, (y - prev) / dt]))
-        prev = y
-    ref = (time.perf_counter() - t) / n
-    return {"ours_us": ours * 1e6, "filterpy_us": ref * 1e6, "speedup": ref / ours}
 
-
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
-    ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds per run")
-    ap.add_argument("--repeats", type=int, default=3, help="runs per case (median reported)")
-    ap.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
-    args = ap.parse_args()
-    if args.child is not None:
-        _child(args)
-        return
-    results = {"offline": [], "kalman_step": kalman_cost(20000)}
-    for idx, case in enumerate(CASES):
-        row = {"case": case[0], "duration_s": args.duration}
-        for label, env in (("compiled", {}), ("python", {"TURRETD_NO_JIT": "1"})):
-            out = subprocess.run([sys.executable, "-m", "bench", "--child", str(idx), "--duration",
-                                  str(args.duration), "--repeats", str(args.repeats)],
-                                 capture_output=True, text=True, env={**os.environ, **env}, check=True)
-            row[label] = json.loads(out.stdout)
-        results["offline"].append(row)
-    if args.json:
-        print(json.dumps(results))
-        return
-    print(f"offline step tests, {args.duration:g} s simulated, 1 kHz control, 10 kHz physics "
-          f"(median of {args.repeats})")
-    print(f"{'case':<46}{'compiled RTF':>14}{'pure-Python RTF':>17}{'ratio':>8}")
-    for row in results["offline"]:
-        c, p = row["compiled"]["rtf"], row["python"]["rtf"]
-        print(f"{row['case']:<46}{c:>13.0f}x{p:>16.0f}x{c / p:>8.2f}")
-    k = results["kalman_step"]
-    print(f"\nKalman predictor step: ours {k['ours_us']:.2f} µs, filterpy {k['filterpy_us']:.2f} µs "
-          f"({k['speedup']:.0f}x)")
+    ap.add_argument("--loop-seconds", type=float, default=30.0)
+    ap.add_argument("--rates", default="1000,2000", help="loop rates [Hz], comma-separated")
+    ap.add_argument("--offline-seconds", type=float, default=60.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--no-offline", action="store_true")
+    a = ap.parse_args(argv)
+    r = run(a.loop_seconds, tuple(float(x) for x in a.rates.split(",")), a.offline_seconds, a.repeats,
+            not a.no_offline)
+    print(json.dumps(r, default=float) if a.json else table(r))
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from drivers.serial_framing import Deframer, cobs_decode, cobs_encode, encode_frame
-from drivers.transports.serial_link import SerialTransport
+from drivers.transports.serial_link import FdPort, SerialTransport
 
 
 @given(st.binary(max_size=300))
@@ -55,7 +55,7 @@ def test_transport_over_a_pty_pair():
     master, slave = os.openpty()
     tty.setraw(master)
     tty.setraw(slave)
-    a = SerialTransport("pty-master", port=_FdPort(master))
+    a = SerialTransport("pty-master", port=FdPort(master))
     b = SerialTransport(os.ttyname(slave), baudrate=921600)
     got = []
     done = threading.Event()
@@ -76,31 +76,6 @@ def test_transport_over_a_pty_pair():
         a.close()
     assert got == [(0x200 + k % 4, bytes([k] * 8)) for k in range(50)]
     assert b.stats.rx == 50 and b.stats.rx_errors == 0
-
-
-class _FdPort:
-    """The pty master as the part of a pyserial port the transport uses."""
-
-    def __init__(self, fd):
-        self.fd = fd
-
-    @property
-    def in_waiting(self):
-        import fcntl
-        import struct
-        import termios
-        return struct.unpack("i", fcntl.ioctl(self.fd, termios.FIONREAD, b"\0\0\0\0"))[0]
-
-    def read(self, n):
-        import select
-        r, _, _ = select.select([self.fd], [], [], 0.05)
-        return os.read(self.fd, n) if r else b""
-
-    def write(self, data):
-        return os.write(self.fd, data)
-
-    def close(self):
-        os.close(self.fd)
 
 
 def test_opening_a_missing_port_is_a_clear_error():

@@ -45,3 +45,35 @@ class SerialTransport(Transport):
 
     def _close(self) -> None:
         self.port.close()
+
+
+class FdPort:
+    """A raw file descriptor (a pty master) as the part of a pyserial port the transport uses.
+
+    ``os.openpty()`` then ``tty.setraw()`` on both ends; the slave end opens as a normal
+    serial device by its name (``os.ttyname(slave)``).
+    """
+
+    def __init__(self, fd: int):
+        self.fd = fd
+
+    @property
+    def in_waiting(self) -> int:
+        import fcntl
+        import struct
+        import termios
+        return struct.unpack("i", fcntl.ioctl(self.fd, termios.FIONREAD, b"\0\0\0\0"))[0]
+
+    def read(self, n: int) -> bytes:
+        import os
+        import select
+        ready, _, _ = select.select([self.fd], [], [], 0.05)
+        return os.read(self.fd, n) if ready else b""
+
+    def write(self, data: bytes) -> int:
+        import os
+        return os.write(self.fd, data)
+
+    def close(self) -> None:
+        import os
+        os.close(self.fd)

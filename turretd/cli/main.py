@@ -31,6 +31,7 @@ def cli() -> None:
 
 
 def _register() -> None:
+    from .bench import bench_cmd
     from .demo import demo_cmd
     from .hil import run_cmd, sim_cmd
     from .paper import paper_cmd
@@ -38,6 +39,7 @@ def _register() -> None:
     from .step import step_cmd
     cli.add_command(step_cmd)
     cli.add_command(demo_cmd)
+    cli.add_command(bench_cmd)
     cli.add_command(sim_cmd)
     cli.add_command(run_cmd)
     cli.add_command(paper_cmd)

@@ -96,6 +96,9 @@ class Daemon:
         self.missed_cycles = 0
         self.faults: list[dict] = []
         self._next_hb = 0.0
+        self._plan_cache = self._plan()
+        st = self.trace.stage_ns
+        self._stage_arrays = (st["read"], st["control"], st["encode"], st["send"], st["total"])
 
     def start(self) -> None:
         self.transport.start(self.router)
@@ -131,34 +134,48 @@ class Daemon:
             self.faults.append({"axis": ax.name, "reason": reason, "t_s": now})
 
     # -- one cycle ----------------------------------------------------------------------
+    def _plan(self) -> list:
+        """Per axis, everything the cycle touches, looked up once (not per cycle)."""
+        tr = self.trace
+        return [(ax, ax.devices.encoder, ax.devices.gyro, ax.controller, ax.devices.command,
+                 tr.signals[ax.name]["reference"], tr.signals[ax.name]["position"],
+                 tr.signals[ax.name]["rate"], tr.signals[ax.name]["command"], tr.signals[ax.name]["kp"])
+                for ax in self.axes]
+
     def cycle(self, t_profile: float, dt: float, now: float, lateness_ns: int, rest: bool) -> None:
         pc = time.perf_counter_ns
         t0 = pc()
+        plan = self._plan_cache
         stale = self.cfg.loop.stale_after_s
-        readings = []
-        for ax in self.axes:
-            enc, gyro = ax.devices.encoder.latest, ax.devices.gyro.latest
+        # read
+        reads = []
+        for entry in plan:
+            ax = entry[0]
+            enc, gyro = entry[1].latest, entry[2].latest
             if enc is None or gyro is None:
                 self._latch(ax, "no sensor readings", now)
-                readings.append((0.0, 0.0))
+                reads.append((0.0, 0.0))
                 continue
             if now - enc[1] > stale:
                 self._latch(ax, f"stale encoder: {1e3 * (now - enc[1]):.1f} ms old", now)
             elif now - gyro[1] > stale:
                 self._latch(ax, f"stale gyro: {1e3 * (now - gyro[1]):.1f} ms old", now)
-            readings.append((enc[0], gyro[0]))
+            reads.append((enc[0], gyro[0]))
         t1 = pc()
-        commands = []
-        for ax, (pos, rate) in zip(self.axes, readings):
-            ref = self.profile.reference[ax.name] if rest else self.profile.at(ax.name, t_profile)
-            u = ax.controller.update(ref, pos, rate, dt) if ax.enabled else 0.0
-            commands.append((ref, pos, rate, u))
+        # update
+        profile = self.profile
+        outs = []
+        for entry, (pos, rate) in zip(plan, reads):
+            ax = entry[0]
+            ref = profile.reference[ax.name] if rest else profile.at(ax.name, t_profile)
+            outs.append((ref, entry[3].update(ref, pos, rate, dt) if ax.enabled else 0.0))
         t2 = pc()
-        frames = [ax.devices.command.encode(ax.mode if ax.enabled else MODE_OFF, ax.enabled, u)
-                  for ax, (_, _, _, u) in zip(self.axes, commands)]
+        # write: encode, then send
+        frames = [entry[4].encode(entry[0].mode if entry[0].enabled else MODE_OFF, entry[0].enabled, u)
+                  for entry, (_, u) in zip(plan, outs)]
         t3 = pc()
-        for ax, frame in zip(self.axes, frames):
-            ax.devices.command.transmit(frame)
+        for entry, frame in zip(plan, frames):
+            entry[4].transmit(frame)
         self._heartbeat(now, HOST_STATE_STOPPING if rest else HOST_STATE_RUNNING)
         t4 = pc()
         tr = self.trace
@@ -166,13 +183,11 @@ class Daemon:
         if n < tr.capacity:
             tr.t[n] = t_profile
             tr.lateness_ns[n] = lateness_ns
-            st = tr.stage_ns
-            st["read"][n], st["control"][n], st["encode"][n] = t1 - t0, t2 - t1, t3 - t2
-            st["send"][n], st["total"][n] = t4 - t3, t4 - t0
-            for ax, (ref, pos, rate, u) in zip(self.axes, commands):
-                s = tr.signals[ax.name]
-                s["reference"][n], s["position"][n], s["rate"][n], s["command"][n] = ref, pos, rate, u
-                s["kp"][n] = ax.controller.law.kp
+            st = self._stage_arrays
+            st[0][n], st[1][n], st[2][n], st[3][n], st[4][n] = t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0
+            for entry, (pos, rate), (ref, u) in zip(plan, reads, outs):
+                entry[5][n], entry[6][n], entry[7][n], entry[8][n] = ref, pos, rate, u
+                entry[9][n] = entry[3].law.kp
             tr.n = n + 1
 
     # -- whole runs ---------------------------------------------------------------------

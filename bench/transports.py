@@ -1,0 +1,127 @@
+"""Frames per second through each transport, and the cost of decoding one frame."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+import tty
+
+from drivers.devices import SensorLink
+from drivers.protocol import catalogue
+from drivers.transports.can_bus import CanTransport
+from drivers.transports.serial_link import FdPort, SerialTransport
+
+
+def _throughput(tx, rx, n: int) -> float:
+    got = [0]
+    done = threading.Event()
+
+    def on_frame(t, fid, data):
+        got[0] += 1
+        if got[0] >= n:
+            done.set()
+
+    rx.start(on_frame)
+    tx.start(lambda *a: None)
+    enc = catalogue().for_axis("ENC_POS", 0)
+    frame = enc.pack((0.1, 0), 0)
+    time.sleep(0.2)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        tx.send(enc.frame_id, frame)
+    done.wait(60)
+    dt = time.perf_counter() - t0
+    return got[0] / dt
+
+
+def virtual(n: int = 20000) -> float:
+    ch = f"bench-{os.getpid()}"
+    a, b = CanTransport("virtual", ch), CanTransport("virtual", ch)
+    try:
+        return _throughput(a, b, n)
+    finally:
+        a.close()
+        b.close()
+
+
+def remote(n: int = 20000) -> float:
+    """One process through the python-can-remote hub and back: sender and receiver are both clients."""
+    from plantsim.hub import RemoteHub
+    from turretd.config.schema import BusConfig, HubConfig
+    from turretd.hil_demo import free_port
+    port = free_port()
+    hub = RemoteHub(HubConfig(port=port), BusConfig(interface="virtual", channel=f"bench-hub-{port}"))
+    hub.start()
+    a = CanTransport("remote", f"ws://127.0.0.1:{port}/", send_thread=True, send_queue_frames=n + 1)
+    b = CanTransport("remote", f"ws://127.0.0.1:{port}/")
+    try:
+        return _throughput(a, b, n)
+    finally:
+        a.close()
+        b.close()
+        hub.close()
+
+
+def serial_pty(n: int = 20000) -> float:
+    """Through a pty pair (the serial link's framing and pyserial; no baud-rate limit)."""
+    master, slave = os.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    a = SerialTransport("pty-master", port=FdPort(master))
+    b = SerialTransport(os.ttyname(slave))
+    try:
+        return _throughput(a, b, n)
+    finally:
+        b.close()
+        a.close()
+
+
+def decode_cost_us(n: int = 20000) -> float:
+    enc = catalogue().for_axis("ENC_POS", 0)
+    link = SensorLink(enc)
+    frames = [enc.pack((0.001 * k, 0), k & 0xFF) for k in range(256)]
+    t0 = time.perf_counter()
+    for k in range(n):
+        link.on_frame(0.0, frames[k & 0xFF])
+    return (time.perf_counter() - t0) / n * 1e6
+
+
+def cold_vs_warm_us(n: int = 400) -> dict:
+    """One cycle's laws and codecs for two axes: run back to back (warm) and once per 1 ms
+    sleep (cold, as in the loop). On these VMs the second costs several times the first."""
+    import struct
+
+    from turretd.config import load_turret
+    from turretd.control.build import build_axis_controller
+    from turretd.daemon.timing import abs_sleep
+    try:
+        dma = open("/dev/cpu_dma_latency", "wb", buffering=0)
+        dma.write(struct.pack("i", 0))
+    except OSError:
+        dma = None
+    cfg = load_turret("geared-50kg")
+    ctls = [build_axis_controller(cfg.axes[a], 1e-3) for a in ("az", "el")]
+    cmd = catalogue().for_axis("DRV_CMD", 0)
+
+    def work(k):
+        for c in ctls:
+            c.update(0.1, 0.05, 0.01, 1e-3)
+            cmd.pack((2, 1, 0.5), k & 0xFF)
+
+    t0 = time.perf_counter_ns()
+    for k in range(5000):
+        work(k)
+    warm = (time.perf_counter_ns() - t0) / 5000 / 1e3
+    cold = []
+    dl = time.monotonic_ns()
+    for k in range(n):
+        dl += 1_000_000
+        abs_sleep(dl)
+        t = time.perf_counter_ns()
+        work(k)
+        cold.append(time.perf_counter_ns() - t)
+    if dma:
+        dma.close()
+    cold.sort()
+    return {"warm_us": warm, "cold_p50_us": cold[n // 2] / 1e3, "cold_p99_us": cold[int(n * 0.99)] / 1e3}
