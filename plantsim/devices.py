@@ -69,7 +69,9 @@ class SimulatedTurret:
     """Plant + devices on ``transport``. ``run(stop_event)`` until the event is set."""
 
     def __init__(self, turret: TurretConfig, sim: SimConfig, transport: Transport, lockstep: bool,
-                 clock=time.monotonic):
+                 clock=time.monotonic, links: dict | None = None):
+        """``links``: ``{(axis_index, "encoder"|"gyro"): sender}`` for devices that are not on
+        ``transport`` (a serial line); a sender has ``send(frame_id, data)``."""
         self.turret = turret
         self.sim = sim
         self.transport = transport
@@ -95,6 +97,9 @@ class SimulatedTurret:
         self._hb_counter = 0
         self._fb_every = max(1, round(1.0 / (sim.feedback_rate_hz * turret.period_s)))
         self._hb_every = max(1, round(1.0 / (sim.heartbeat_rate_hz * turret.period_s)))
+        self._links = links or {}
+        self._senders = [(self._links.get((k, "encoder"), transport).send,
+                          self._links.get((k, "gyro"), transport).send) for k in range(n)]
         self._readings_tick = -1
         self._readings: list[tuple[bytes, bytes]] = []
         self.voltage_nominal = [turret.axes[name].driver.voltage_limit_v for name in self.names]
@@ -168,8 +173,9 @@ class SimulatedTurret:
                               for k in range(len(self.names))]
             self._readings_tick = tick
         for k, (enc_frame, gyro_frame) in enumerate(self._readings):
-            send(self._enc[k].frame_id, enc_frame)
-            send(self._gyro[k].frame_id, gyro_frame)
+            send_enc, send_gyro = self._senders[k]
+            send_enc(self._enc[k].frame_id, enc_frame)
+            send_gyro(self._gyro[k].frame_id, gyro_frame)
         if tick % self._fb_every == 0:
             for k in range(len(self.names)):
                 d = self.stats.drivers[k]

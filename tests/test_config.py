@@ -95,3 +95,33 @@ def test_units():
         parse_angle("3furlong")
     with pytest.raises(UnitError, match="cannot read"):
         parse_duration("soon")
+
+
+def test_hil_presets_load():
+    from turretd.config import load_hil
+    from turretd.config.load import config_dir
+    cfg = load_hil(config_dir() / "hil.toml")
+    assert cfg.turret.name == "geared-50kg" and cfg.loop.rate_hz == 1000
+    ser = load_hil(config_dir() / "hil-serial.toml")
+    assert ser.device_links == {"az.gyro": "gyro_line", "el.gyro": "gyro_line"}
+
+
+@pytest.mark.parametrize("edit,path,reason", [
+    (('"az.gyro" = "gyro_line"', '"az.compass" = "gyro_line"'), "device_links.az.compass", "expected <axis>.encoder"),
+    (('"az.gyro" = "gyro_line"', '"az.gyro" = "nope"'), "device_links.az.gyro", "no serial link 'nope'"),
+    (('sim_listen = { host = "127.0.0.1"', 'sim_listen = { host = "10.0.0.5"'), "serial.gyro_line.sim_listen.host",
+     "not a loopback"),
+    (('rate_hz = 1000.0', 'rate_hz = "fast"'), "loop.rate_hz", "Expected `float`"),
+])
+def test_bad_hil_files_name_the_key(tmp_path, edit, path, reason):
+    from turretd.config import load_hil
+    from turretd.config.load import config_dir
+    text = (config_dir() / "hil-serial.toml").read_text()
+    if "rate_hz" in edit[0]:
+        text = text.replace("[profile]", "[loop]\nrate_hz = 1000.0\n\n[profile]")
+    text = text.replace(*edit)
+    p = tmp_path / "h.toml"
+    p.write_text(text.replace('turret = "geared-50kg"', 'turret = "geared-50kg"'))
+    with pytest.raises(ConfigError) as info:
+        load_hil(p)
+    assert info.value.key_path == path and reason in info.value.reason

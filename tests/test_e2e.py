@@ -79,3 +79,20 @@ def test_non_loopback_hub_is_refused_unless_allowed(tmp_path):
     out = subprocess.run([sys.executable, "-m", "turretd.cli.main", "sim", "--config", cfg],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "sim.hub.host: '0.0.0.0' is not a loopback address" in out.stderr
+
+
+def test_demo_with_the_gyros_on_a_serial_line(tmp_path):
+    text = (config_dir() / "hil-serial.toml").read_text()
+    from turretd.hil_demo import free_port
+    port = free_port()
+    text = text.replace("54702", str(port)).replace("duration_s = 5.0", "duration_s = 3.0")
+    text = text.replace('turret = "geared-50kg"', f'turret = "{config_dir() / "turrets" / "geared-50kg.toml"}"')
+    cfg = tmp_path / "hil-serial.toml"
+    cfg.write_text(text)
+    r = json.loads(_demo("--config", str(cfg), "--lockstep", "--json").stdout)
+    (name, link), = r["serial_links"].items()
+    assert name == f"serial:socket://127.0.0.1:{port}"
+    assert link["rx"] > 2 * 2500 and link["rx_errors"] == 0
+    for ax in r["axes"].values():
+        assert ax["fault"] is None and ax["settled"]
+        assert ax["links"]["gyro"]["frames"] > 2500 and ax["links"]["gyro"]["crc_errors"] == 0

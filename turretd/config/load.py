@@ -15,7 +15,7 @@ from pathlib import Path
 import msgspec
 
 from ..errors import ConfigError
-from .schema import AxisConfig, MotorConfig, TurretConfig
+from .schema import LOOPBACK_HOSTS, AxisConfig, MotorConfig, TurretConfig
 
 _PATH = re.compile(r"at `\$(.*)`")
 
@@ -166,6 +166,17 @@ def load_hil(path: str | Path):
         if move.t_s > raw.profile.duration_s:
             raise ConfigError(f"profile.moves[{k}].t_s", f"{move.t_s} s is after the end of the "
                                                           f"profile ({raw.profile.duration_s} s)", src)
+    for key, link in raw.device_links.items():
+        axis, _, device = key.partition(".")
+        if axis not in turret.axes or device not in ("encoder", "gyro"):
+            raise ConfigError(f"device_links.{key}", "expected <axis>.encoder or <axis>.gyro with an axis "
+                                                     f"of turret {turret.name!r} ({', '.join(turret.axes)})", src)
+        if link not in raw.serial:
+            raise ConfigError(f"device_links.{key}", f"no serial link {link!r}; defined: "
+                                                     f"{', '.join(raw.serial) or 'none'}", src)
+    for name, link in raw.serial.items():
+        if link.sim_listen is not None and link.sim_listen.host not in LOOPBACK_HOSTS and not raw.allow_non_loopback:
+            raise ConfigError(f"serial.{name}.sim_listen.host", f"{link.sim_listen.host!r} is not a loopback address", src)
     _check_loopback(raw, src)
     return msgspec.structs.replace(raw, turret=turret)
 

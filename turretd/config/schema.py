@@ -255,11 +255,30 @@ class ProfileConfig(_Base, kw_only=True):
     moves: list[MoveConfig] = []
 
 
+class SerialLinkConfig(_Base, kw_only=True):
+    """A serial line carrying some devices' frames (an RS-422 gyro, say).
+
+    ``url`` is what the daemon opens: a device path or any pyserial URL. ``sim_listen`` is
+    where the simulator plays the far end in HIL: a loopback TCP port the daemon reaches
+    with ``url = "socket://127.0.0.1:PORT"``.
+    """
+
+    url: str
+    baudrate: Annotated[int, Meta(ge=300, le=20_000_000)] = 921600
+    sim_listen: HubConfig | None = None
+
+
 class HilConfig(_Base, kw_only=True):
-    """A complete set-up: the turret, the daemon's bus and loop, the simulator, a profile."""
+    """A complete set-up: the turret, the daemon's bus and loop, the simulator, a profile.
+
+    ``device_links`` puts a device on a serial link instead of the CAN bus:
+    ``{"az.gyro" = "gyro_line"}`` with ``[serial.gyro_line]``. Drivers stay on CAN.
+    """
 
     turret: str | TurretConfig = "geared-50kg"
     bus: BusConfig = BusConfig()
+    serial: dict[str, SerialLinkConfig] = {}
+    device_links: dict[str, str] = {}
     loop: LoopConfig = LoopConfig()
     sim: SimConfig = SimConfig()
     profile: ProfileConfig = ProfileConfig()

@@ -75,8 +75,12 @@ class Trace:
 class Daemon:
     """Builds drivers and controllers for a :class:`HilConfig` on ``transport``."""
 
-    def __init__(self, cfg: HilConfig, transport: Transport, clock=time.monotonic):
+    def __init__(self, cfg: HilConfig, transport: Transport, clock=time.monotonic,
+                 extra_transports: list[Transport] | None = None):
+        """``transport`` carries the commands and every device not on one of
+        ``extra_transports`` (serial lines); received frames from all go to one router."""
         self.cfg = cfg
+        self.extra_transports = extra_transports or []
         self.turret = cfg.turret
         self.transport = transport
         self.clock = clock
@@ -101,7 +105,8 @@ class Daemon:
         self._stage_arrays = (st["read"], st["control"], st["encode"], st["send"], st["total"])
 
     def start(self) -> None:
-        self.transport.start(self.router)
+        for t in [self.transport, *self.extra_transports]:
+            t.start(self.router)
 
     def wait_for_devices(self, timeout_s: float, lockstep: bool) -> None:
         """Until every encoder and gyro has been heard; else an error naming the silent ones."""
@@ -268,7 +273,8 @@ class Daemon:
         n = tr.n
         t = np.frombuffer(tr.t, dtype=float)[:n]
         out = {"axes": {}, "faults": self.faults, "cycles": n, "transport": self.transport.stats.as_dict(),
-               "transport_name": self.transport.name}
+               "transport_name": self.transport.name,
+               "serial_links": {t.name: t.stats.as_dict() for t in self.extra_transports}}
         for ax in self.axes:
             s = {k: np.frombuffer(v, dtype=float)[:n] for k, v in tr.signals[ax.name].items()}
             moves = self.profile.moves[ax.name]

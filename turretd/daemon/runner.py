@@ -31,9 +31,18 @@ def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
     from plantsim.devices import SimulatedTurret
     from plantsim.hub import RemoteHub
     stop = _stop_on_signals()
+    from plantsim.serial_endpoint import SerialEndpoint
     hub = RemoteHub(cfg.sim.hub, cfg.sim.bus) if cfg.sim.hub is not None else None
     transport = open_bus(cfg.sim.bus)
-    sim = SimulatedTurret(cfg.turret, cfg.sim, transport, lockstep)
+    endpoints = {name: SerialEndpoint(link.sim_listen.host, link.sim_listen.port)
+                 for name, link in cfg.serial.items() if link.sim_listen is not None}
+    axis_index = {name: k for k, name in enumerate(cfg.turret.axes)}
+    links = {}
+    for key, link in cfg.device_links.items():
+        axis, _, device = key.partition(".")
+        if link in endpoints:
+            links[(axis_index[axis], device)] = endpoints[link]
+    sim = SimulatedTurret(cfg.turret, cfg.sim, transport, lockstep, links=links)
     try:
         if hub is not None:
             hub.start()
@@ -43,6 +52,8 @@ def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
         sim.run(stop)
     finally:
         transport.close()
+        for ep in endpoints.values():
+            ep.close()
         if hub is not None:
             hub.close()
     return {"ticks": sim.stats.ticks, "syncs": sim.stats.syncs, "overruns": sim.stats.overruns,
@@ -64,9 +75,11 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
     # default): make the interpreter hand it over sooner.
     sys.setswitchinterval(2e-4)
     transport = transport or open_bus(cfg.bus)
-    if not lockstep:
-        transport.helper_priority = cfg.loop.helper_priority
-    daemon = Daemon(cfg, transport)
+    extra = open_serial_links(cfg)
+    for t in [transport, *extra.values()]:
+        if not lockstep:
+            t.helper_priority = cfg.loop.helper_priority
+    daemon = Daemon(cfg, transport, extra_transports=list(extra.values()))
     rt = None
     wall = 0.0
     try:
@@ -88,11 +101,20 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
             realtime.release()
             _reset_scheduler()
         transport.close()
+        for t in extra.values():
+            t.close()
     result = daemon.result()
     result["mode"] = "lockstep" if lockstep else "realtime"
     result["wall_s"] = wall
     result["realtime"] = rt.as_dict() if rt else None
     return result
+
+
+def open_serial_links(cfg: HilConfig) -> dict:
+    """The serial transports that some devices are on (``device_links``), opened."""
+    from drivers.transports.serial_link import SerialTransport
+    used = set(cfg.device_links.values())
+    return {name: SerialTransport(link.url, link.baudrate) for name, link in cfg.serial.items() if name in used}
 
 
 def _reset_scheduler() -> None:
