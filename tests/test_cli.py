@@ -107,3 +107,26 @@ def test_console_script_runs():
                           "0.5s", "--json"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert KEYS <= set(json.loads(out.stdout))
+
+
+def test_protocol_doc_is_the_commands_output():
+    from pathlib import Path
+    res = _run("protocol", "--markdown")
+    doc = (Path(__file__).parents[1] / "docs" / "protocol.md").read_text()
+    assert res.output.strip() in doc  # regenerate docs/protocol.md when the DBC changes
+
+
+def test_bench_json_contract():
+    out = subprocess.run([sys.executable, "-m", "turretd.cli.main", "bench", "--json", "--loop-seconds", "1",
+                          "--rates", "1000", "--no-offline"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    loop = r["loop"]
+    assert loop["rate_hz"] == 1000.0 and isinstance(loop["missed_cycles"], int)
+    for key in ("lateness_us", "cyclictest_lateness_us"):
+        if key == "cyclictest_lateness_us" and loop[key] is None:
+            continue  # rt-tests not installed here: reported as null, not invented
+        assert {"p50", "p99", "p999", "max"} <= set(loop[key])
+    assert {"p50", "p99"} <= set(r["compute_us"])
+    assert {"read", "control", "encode", "send"} == set(r["stages_us"])
+    assert set(r["transports_fps"]) == {"virtual", "remote", "serial_pty"}

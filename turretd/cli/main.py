@@ -36,6 +36,7 @@ def _register() -> None:
     from .hil import run_cmd, sim_cmd
     from .paper import paper_cmd
     from .presets import presets_cmd
+    from .protocol import protocol_cmd
     from .step import step_cmd
     cli.add_command(step_cmd)
     cli.add_command(demo_cmd)
@@ -44,6 +45,7 @@ def _register() -> None:
     cli.add_command(run_cmd)
     cli.add_command(paper_cmd)
     cli.add_command(presets_cmd)
+    cli.add_command(protocol_cmd)
 
 
 _register()
