@@ -22,11 +22,12 @@ def run(loop_s: float = 30.0, rates=(1000.0, 2000.0), offline_s: float = 60.0, r
     from . import loop as loop_bench
     from . import transports
     out: dict = {}
-    out["loops"] = [loop_bench.loop_case(r, loop_s) for r in rates]
+    out["loops"] = [loop_bench.loop_case(r, loop_s, telemetry_too=(k == 0)) for k, r in enumerate(rates)]
     first = out["loops"][0]
     out["loop"] = {k: first[k] for k in ("rate_hz", "lateness_us", "cyclictest_lateness_us",
                                          "p99_ratio_to_cyclictest", "missed_cycles", "cycles", "duration_s")}
     out["compute_us"] = first["compute_us"]
+    out["telemetry"] = first.get("telemetry_on")
     out["stages_us"] = first["stages_us"]
     out["decode_us"] = transports.decode_cost_us()
     out["cycle_work_cold_vs_warm"] = transports.cold_vs_warm_us()
@@ -53,6 +54,12 @@ def table(r: dict) -> str:
                      f"{_f(c['p99_ratio_to_cyclictest'], 2):>11}")
         lines.append(f"{'':>7} {'cyclictest':<10}{_f(ct.get('p50')):>9}{_f(ct.get('p99')):>9}"
                      f"{_f(ct.get('p999')):>9}{_f(ct.get('max')):>9}")
+    tel = r.get("telemetry")
+    if tel:
+        la = tel["lateness_us"]
+        lines.append(f"{r['loops'][0]['rate_hz']:>5.0f}Hz {'+telemetry':<10}{_f(la['p50']):>9}{_f(la['p99']):>9}"
+                     f"{_f(la['p999']):>9}{_f(la['max']):>9}{tel['missed_cycles']:>8}"
+                     f"{_f(tel['p99_ratio_to_telemetry_off'], 2):>11}  (ratio: to telemetry off)")
     lines.append("")
     lines.append("compute per cycle, both axes [µs]  p50 / p99")
     for c in r["loops"]:

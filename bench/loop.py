@@ -65,7 +65,22 @@ def _config(tmp: Path, rate_hz: float, duration_s: float) -> Path:
     return p
 
 
-def loop_case(rate_hz: float, duration_s: float) -> dict:
+def _daemon(cfg: Path, port: int, tmp: Path, duration_s: float, telemetry: bool) -> dict:
+    res_path = tmp / f"result-{telemetry}.json"
+    extra = (["--zenoh-listen", f"tcp/127.0.0.1:{free_port()}", "--record-dir", str(tmp / "rec")]
+             if telemetry else ["--no-zenoh", "--no-record"])
+    run = subprocess.run([sys.executable, "-m", "turretd.cli.main", "run", "--config", str(cfg),
+                          "--port", str(port), "--realtime", "--result", str(res_path), *extra],
+                         capture_output=True, text=True, timeout=duration_s + 120)
+    if run.returncode != 0:
+        raise RuntimeError(f"daemon failed: {run.stderr.strip()}")
+    return json.loads(res_path.read_text())
+
+
+def loop_case(rate_hz: float, duration_s: float, telemetry_too: bool = False) -> dict:
+    """cyclictest, then the daemon with telemetry off (and, if asked, on), all under one
+    simulator. With telemetry on the state of both axes goes out every cycle on Zenoh and
+    into an MCAP file with every CAN frame."""
     with tempfile.TemporaryDirectory(prefix="turretd-bench-") as d:
         tmp = Path(d)
         cfg = _config(tmp, rate_hz, duration_s)
@@ -77,18 +92,18 @@ def loop_case(rate_hz: float, duration_s: float) -> dict:
             _await_ready(sim, 30)
             time.sleep(0.5)
             ct = cyclictest(rate_hz, duration_s)
-            res_path = tmp / "result.json"
-            run = subprocess.run([sys.executable, "-m", "turretd.cli.main", "run", "--config", str(cfg),
-                                  "--port", str(port), "--realtime", "--result", str(res_path)],
-                                 capture_output=True, text=True, timeout=duration_s + 120)
-            if run.returncode != 0:
-                raise RuntimeError(f"daemon failed: {run.stderr.strip()}")
-            r = json.loads(res_path.read_text())
+            r = _daemon(cfg, port, tmp, duration_s, telemetry=False)
+            on = _daemon(cfg, port, tmp, duration_s, telemetry=True) if telemetry_too else None
         finally:
             _stop(sim)
     ratio = (r["loop"]["lateness_us"]["p99"] / ct["p99"]) if ct and ct.get("p99") else None
-    return {"rate_hz": rate_hz, "duration_s": duration_s, "lateness_us": r["loop"]["lateness_us"],
-            "cyclictest_lateness_us": ct, "p99_ratio_to_cyclictest": ratio,
-            "missed_cycles": r["loop"]["missed_cycles"], "cycles": r["cycles"],
-            "compute_us": r["compute_us"], "stages_us": r["stages_us"], "faults": r["faults"],
-            "realtime": r["realtime"], "transport": r["transport_name"]}
+    out = {"rate_hz": rate_hz, "duration_s": duration_s, "lateness_us": r["loop"]["lateness_us"],
+           "cyclictest_lateness_us": ct, "p99_ratio_to_cyclictest": ratio,
+           "missed_cycles": r["loop"]["missed_cycles"], "cycles": r["cycles"],
+           "compute_us": r["compute_us"], "stages_us": r["stages_us"], "faults": r["faults"],
+           "realtime": r["realtime"], "transport": r["transport_name"]}
+    if on is not None:
+        out["telemetry_on"] = {"lateness_us": on["loop"]["lateness_us"], "missed_cycles": on["loop"]["missed_cycles"],
+                               "compute_us": on["compute_us"], "cycles": on["cycles"],
+                               "p99_ratio_to_telemetry_off": on["loop"]["lateness_us"]["p99"] / r["loop"]["lateness_us"]["p99"]}
+    return out

@@ -76,9 +76,12 @@ def test_bad_options_get_a_clear_error(args, needle):
     assert needle in res.output
 
 
-def test_step_without_offline_is_refused_with_the_reason():
-    res = CliRunner().invoke(cli, ["step"])
-    assert res.exit_code == 2 and "--offline" in res.output
+def test_live_commands_without_a_daemon_fail_clearly():
+    for args in (["step", "--axis", "az", "--endpoint", "tcp/127.0.0.1:9"], ["status", "--endpoint", "tcp/127.0.0.1:9"]):
+        res = CliRunner().invoke(cli, args)
+        assert res.exit_code == 2
+        assert "cannot reach a daemon at tcp/127.0.0.1:9" in res.output and "is `turretd run` up?" in res.output
+        assert ".rs:" not in res.output
 
 
 def test_paper_command_prints_ours_beside_the_papers(tmp_path):

@@ -140,13 +140,13 @@ def test_a_stale_encoder_latches_a_fault_and_the_output_goes_off(geared):
         ax.devices.encoder.on_frame(0.0, catalogue().for_axis("ENC_POS", k).pack((0.0, 0), 0))
         ax.devices.gyro.on_frame(0.0, catalogue().for_axis("GYRO_RATE", k).pack((0.0, 0), 0))
     d.enable_all()
-    d.cycle(0.0, 1e-3, 0.01, 0, False)
+    d.cycle(0.0, 1e-3, 0.01, 0)
     assert all(ax.enabled for ax in d.axes)
     # az keeps reporting, el falls silent.
     d.axes[0].devices.encoder.on_frame(0.05, enc.pack((0.0, 0), 1))
     d.axes[0].devices.gyro.on_frame(0.05, gyro.pack((0.0, 0), 1))
     sink.sent.clear()
-    d.cycle(0.001, 1e-3, 0.05, 0, False)
+    d.cycle(0.001, 1e-3, 0.05, 0)
     assert d.axes[0].fault is None and d.axes[0].enabled
     assert d.axes[1].fault.startswith("stale encoder") and not d.axes[1].enabled
     el_cmd = catalogue().for_axis("DRV_CMD", 1)

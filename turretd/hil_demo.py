@@ -32,7 +32,8 @@ def _cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "turretd.cli.main", *args]
 
 
-def run_demo(config: str, lockstep: bool, timeout_s: float = 120.0, port: int | None = None) -> dict:
+def run_demo(config: str, lockstep: bool, timeout_s: float = 120.0, port: int | None = None,
+             record_dir: str | None = None) -> dict:
     port = port or free_port()
     mode = "--lockstep" if lockstep else "--realtime"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -42,8 +43,10 @@ def run_demo(config: str, lockstep: bool, timeout_s: float = 120.0, port: int | 
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         try:
             ready = _await_ready(sim, min(30.0, timeout_s))
+            telemetry = ["--zenoh-listen", f"tcp/127.0.0.1:{free_port()}"]
+            telemetry += ["--record-dir", record_dir] if record_dir else ["--no-record"]
             daemon = subprocess.run(_cmd("run", "--config", config, "--port", str(port), mode,
-                                         "--result", str(result_path)),
+                                         "--result", str(result_path), *telemetry),
                                     capture_output=True, text=True, timeout=timeout_s, env=env)
             if daemon.returncode != 0:
                 raise TurretdError(f"the daemon failed (exit {daemon.returncode}): "

@@ -16,13 +16,15 @@ from ..report import fmt
 @click.option("--lockstep", is_flag=True, help="deterministic: the simulator advances one period per SYNC")
 @click.option("--timeout", "timeout_s", type=float, default=120.0, show_default=True,
               help="give up after this many seconds")
+@click.option("--record-dir", type=click.Path(file_okay=False), default=None,
+              help="record the run (MCAP) into this directory")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
-def demo_cmd(config_path, lockstep, timeout_s, as_json):
+def demo_cmd(config_path, lockstep, timeout_s, record_dir, as_json):
     """Start the simulator and the daemon as two processes on a cross-process virtual CAN bus,
     step both axes, print the metrics, and stop both."""
     from ..hil_demo import run_demo
     config = config_path or str(config_dir() / "hil.toml")
-    result = run_demo(config, lockstep, timeout_s)
+    result = run_demo(config, lockstep, timeout_s, record_dir=record_dir)
     if as_json:
         click.echo(json.dumps(result, default=float))
         return

@@ -49,10 +49,30 @@ def _say(line: str) -> None:
 @click.option("--result", "result_path", type=click.Path(dir_okay=False), default=None,
               help="write the run's result (metrics, timing, faults) as JSON")
 @click.option("--json", "as_json", is_flag=True, help="print the result as one JSON object")
-def run_cmd(config_path, port, lockstep, result_path, as_json):
-    """Run the control daemon: connect to the devices, run the profile, rest, disable."""
+@click.option("--record-dir", type=click.Path(file_okay=False), default=None,
+              help="record to this directory (overrides recording.directory)")
+@click.option("--no-record", is_flag=True, help="do not record this run")
+@click.option("--no-zenoh", is_flag=True, help="no telemetry or command API")
+@click.option("--zenoh-listen", "zenoh_listen", multiple=True, help="override zenoh.listen (loopback)")
+@click.option("--no-profile", is_flag=True, help="ignore the profile: serve commands until stopped")
+def run_cmd(config_path, port, lockstep, result_path, as_json, record_dir, no_record, no_zenoh,
+            zenoh_listen, no_profile):
+    """Run the control daemon: connect to the devices; run the profile (then rest, disable and
+    exit) or, without one, serve commands until SIGTERM/SIGINT."""
+    import msgspec
     from ..daemon.runner import dump, run_daemon
     cfg = load(config_path, port)
+    rep = msgspec.structs.replace
+    if record_dir or no_record:
+        cfg = rep(cfg, recording=rep(cfg.recording, directory=record_dir or cfg.recording.directory,
+                                     enabled=not no_record))
+    if no_zenoh or zenoh_listen:
+        cfg = rep(cfg, zenoh=rep(cfg.zenoh, enabled=not no_zenoh,
+                                 listen=list(zenoh_listen) or cfg.zenoh.listen))
+    if no_profile:
+        cfg = rep(cfg, profile=rep(cfg.profile, moves=[]))
+    from ..config.load import check_endpoints
+    check_endpoints(cfg, config_path)
     result = run_daemon(cfg, lockstep)
     text = dump(result)
     if result_path:

@@ -32,6 +32,8 @@ def cli() -> None:
 
 def _register() -> None:
     from .bench import bench_cmd
+    from .client import COMMANDS
+    from .log import log_group
     from .demo import demo_cmd
     from .hil import run_cmd, sim_cmd
     from .paper import paper_cmd
@@ -41,6 +43,9 @@ def _register() -> None:
     cli.add_command(step_cmd)
     cli.add_command(demo_cmd)
     cli.add_command(bench_cmd)
+    cli.add_command(log_group)
+    for c in COMMANDS:
+        cli.add_command(c)
     cli.add_command(sim_cmd)
     cli.add_command(run_cmd)
     cli.add_command(paper_cmd)

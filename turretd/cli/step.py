@@ -25,18 +25,21 @@ def _axes(cfg, axis: str | None) -> tuple[str, ...]:
 
 
 @click.command("step")
-@click.option("--offline", is_flag=True, help="simulate plant and controller in this process")
+@click.option("--offline", is_flag=True, help="simulate plant and controller in this process "
+                                             "(without it: a step on the running daemon)")
+@click.option("--endpoint", "endpoints", multiple=True, help="live: the daemon's Zenoh endpoint")
+@click.option("--name", "daemon_name", default=None, help="live: the turret's name")
 @controller_options
 @click.option("--amplitude", type=ANGLE, default="1rad", show_default=True,
               help="step size: rad, mrad, deg (e.g. 5deg)")
-@click.option("--duration", type=DURATION, default="30s", show_default=True, help="run length")
+@click.option("--duration", type=DURATION, default=None, help="run length (default 30 s offline, 5 s live)")
 @click.option("--settling-band", "settling_band", type=click.FloatRange(0, 1, min_open=True, max_open=True),
               default=0.02, show_default=True, help="settling band, fraction of the step")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object on stdout")
 @click.option("--plot", "plot", type=click.Path(dir_okay=False), default=None, help="save a PNG plot")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None, help="save the traces")
 @click.pass_obj
-def step_cmd(obj, offline, turret, axis, motor, structure, controller, kp, ki, kd, period,
+def step_cmd(obj, offline, endpoints, daemon_name, turret, axis, motor, structure, controller, kp, ki, kd, period,
              no_limits, sea_state, seed, amplitude, duration, settling_band, as_json, plot, csv_path):
     """Run a step test and print its metrics.
 
@@ -45,7 +48,11 @@ def step_cmd(obj, offline, turret, axis, motor, structure, controller, kp, ki, k
     reference steps at t = 0.
     """
     if not offline:
-        raise click.UsageError("only --offline step tests exist so far: the daemon is not built yet")
+        from .client import live_step
+        live_step(endpoints, daemon_name, axis, amplitude, 5.0 if duration is None else duration,
+                  settling_band, as_json, plot)
+        return
+    duration = 30.0 if duration is None else duration
     from ..overrides import with_overrides
     cfg = with_overrides(load_turret(turret), motor=motor, period_s=period, sea_state=sea_state, seed=seed)
     spec = StepSpec(amplitude, duration, _axes(cfg, axis), settling_band)

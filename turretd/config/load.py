@@ -102,6 +102,11 @@ def _resolve(cfg: TurretConfig, source: str) -> TurretConfig:
         raise ConfigError("physics_rate_hz", f"must be a whole multiple of the control rate "
                                              f"1/period_s = {1 / cfg.period_s:g} Hz", source)
     for name, axis in axes.items():
+        lim = axis.limits
+        if (lim.position_min_rad is not None and lim.position_max_rad is not None
+                and lim.position_min_rad >= lim.position_max_rad):
+            raise ConfigError(f"axes.{name}.limits.position_min_rad",
+                              f"{lim.position_min_rad} is not below position_max_rad {lim.position_max_rad}", source)
         a = axis.control.adaptive
         if a.kp_min_ratio > a.kp_max_ratio:
             raise ConfigError(f"axes.{name}.control.adaptive.kp_min_ratio",
@@ -178,7 +183,18 @@ def load_hil(path: str | Path):
         if link.sim_listen is not None and link.sim_listen.host not in LOOPBACK_HOSTS and not raw.allow_non_loopback:
             raise ConfigError(f"serial.{name}.sim_listen.host", f"{link.sim_listen.host!r} is not a loopback address", src)
     _check_loopback(raw, src)
+    check_endpoints(raw, src)
     return msgspec.structs.replace(raw, turret=turret)
+
+
+def check_endpoints(cfg, source: str | None) -> None:
+    """Zenoh endpoints must be loopback unless the configuration allows otherwise."""
+    for k, ep in enumerate(cfg.zenoh.listen + cfg.zenoh.connect):
+        host = ep.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+        if host not in LOOPBACK_HOSTS and not cfg.allow_non_loopback:
+            raise ConfigError("zenoh.listen" if k < len(cfg.zenoh.listen) else "zenoh.connect",
+                              f"{ep!r} is not a loopback endpoint; set allow_non_loopback = true "
+                              f"(and see the access-control set-up) to serve beyond this machine", source)
 
 
 def with_port(cfg, port: int):

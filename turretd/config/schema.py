@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from msgspec import Meta, Struct
+from msgspec import Meta, Struct, field
 
 
 def _f(lo: float | None = None, hi: float | None = None, *, gt: float | None = None,
@@ -133,11 +133,23 @@ class ControlConfig(_Base, kw_only=True):
     rate: RateLoopConfig = RateLoopConfig()
 
 
+class LimitsConfig(_Base, kw_only=True):
+    """Motion limits of one axis. Commands beyond them are refused, not clipped."""
+
+    position_min_rad: float | None = None
+    position_max_rad: float | None = None
+    rate_max_rad_s: _f(gt=0, desc="fastest commanded rate [rad/s]; default: the rate-loop "
+                                  "command limit") | None = None
+    accel_max_rad_s2: _f(gt=0, desc="largest commanded acceleration [rad/s²]") = 5.0
+    settle_band_rad: _f(gt=0, desc="a move has settled once within this of its target [rad]") = 1e-3
+
+
 class AxisConfig(_Base, kw_only=True):
-    """One axis: motor, mechanics, driver, sensors, controller."""
+    """One axis: motor, mechanics, driver, sensors, controller, limits."""
 
     kind: Literal["azimuth", "elevation"]
     motor: str | MotorConfig
+    limits: LimitsConfig = LimitsConfig()
     mechanics: MechanicsConfig = MechanicsConfig()
     driver: DriverConfig = DriverConfig()
     encoder: EncoderConfig = EncoderConfig()
@@ -249,10 +261,16 @@ class MoveConfig(_Base, kw_only=True):
 
 
 class ProfileConfig(_Base, kw_only=True):
-    """A scripted motion profile: the daemon runs it, then brings the axes to rest."""
+    """A scripted motion profile: steps of the references at given times.
+
+    With moves, the daemon enables the axes, runs the profile, then (``then = "exit"``)
+    brings them to rest, disables them and exits, or (``"continue"``) goes on serving
+    commands. Without moves it serves commands until stopped, axes idle until enabled.
+    """
 
     duration_s: _f(gt=0, desc="length of the profile [s]") = 5.0
     moves: list[MoveConfig] = []
+    then: Literal["exit", "continue"] = "exit"
 
 
 class SerialLinkConfig(_Base, kw_only=True):
@@ -266,6 +284,42 @@ class SerialLinkConfig(_Base, kw_only=True):
     url: str
     baudrate: Annotated[int, Meta(ge=300, le=20_000_000)] = 921600
     sim_listen: HubConfig | None = None
+
+
+class ZenohConfig(_Base, kw_only=True):
+    """The daemon's Zenoh endpoint: telemetry under ``turret/<name>/…`` and the command API.
+
+    Multicast and gossip scouting are always off; only these explicit endpoints are used.
+    """
+
+    enabled: bool = True
+    name: str | None = None  # default: the turret's name
+    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    connect: list[str] = []
+    state_rate_hz: _f(gt=0, hi=10_000, desc="axis state publications per second; the loop "
+                                           "rate publishes every cycle") = 1000.0
+
+
+class RecordingConfig(_Base, kw_only=True):
+    """MCAP recording of every run (Foxglove opens the files as they are)."""
+
+    enabled: bool = True
+    directory: str = "recordings"
+    flush_interval_s: _f(gt=0, hi=60, desc="close the open chunk this often: at most this "
+                                          "much is lost if the daemon is killed [s]") = 1.0
+    max_file_bytes: Annotated[int, Meta(ge=1 << 16)] = 256 << 20
+    max_file_s: _f(gt=0, desc="start a new file after this long [s]") = 3600.0
+    max_directory_bytes: Annotated[int, Meta(ge=1 << 20, description="oldest files are deleted "
+                                             "beyond this")] = 4 << 30
+    raw_frames: bool = True
+
+
+class TelemetryConfig(_Base, kw_only=True):
+    """The hand-off from the control loop to the telemetry process."""
+
+    ring_records: Annotated[int, Meta(ge=64, le=1 << 20, description="state records buffered; "
+                                      "a full ring drops and counts")] = 8192
+    frame_ring_records: Annotated[int, Meta(ge=64, le=1 << 22)] = 32768
 
 
 class HilConfig(_Base, kw_only=True):
@@ -282,4 +336,7 @@ class HilConfig(_Base, kw_only=True):
     loop: LoopConfig = LoopConfig()
     sim: SimConfig = SimConfig()
     profile: ProfileConfig = ProfileConfig()
+    zenoh: ZenohConfig = ZenohConfig()
+    recording: RecordingConfig = RecordingConfig()
+    telemetry: TelemetryConfig = TelemetryConfig()
     allow_non_loopback: bool = False

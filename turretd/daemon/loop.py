@@ -1,16 +1,17 @@
 """The control loop of the daemon: per cycle read → update → write, on deadlines or in lock-step.
 
 * **read**: the latest encoder and gyro values of every axis, with their age. A reading
-  older than ``loop.stale_after_s`` latches a fault on that axis, which switches its
-  output off.
-* **update**: each enabled axis's controller (:mod:`turretd.control`), reference from the
-  motion profile.
-* **write**: one command frame per axis (current or voltage by the structure); host
-  heartbeat at its rate; in lock-step the SYNC that advances the simulator.
+  older than ``loop.stale_after_s`` latches ``stale_encoder``/``stale_gyro``, and driver
+  feedback with fault bits latches ``driver_fault``. Either switches that axis's output
+  off (:mod:`turretd.daemon.lifecycle`).
+* **update**: each enabled axis's reference generator (moves, jogs, stops under rate and
+  acceleration limits) and controller.
+* **write**: one command frame per axis; host heartbeat at its rate; in lock-step the SYNC
+  that advances the simulator. Then, at the cycle boundary, at most one command from the
+  API is applied and answered, and the cycle's telemetry record goes into the ring.
 
-Per cycle it records wake-up lateness, the time of each stage (read, control, encode,
-send) and the axes' signals, in preallocated arrays: nothing is allocated for the record
-in the cycle and nothing is logged from it.
+Per cycle it also records wake-up lateness, the time of each stage (read, control, encode,
+send) and the axes' signals, in preallocated arrays. Nothing is logged from the cycle.
 """
 
 from __future__ import annotations
@@ -20,40 +21,60 @@ import time
 from array import array
 from dataclasses import dataclass, field
 
+import msgspec
 import numpy as np
 
 from drivers.devices import AxisDevices, FrameRouter, HostLink
 from drivers.protocol import MODE_CURRENT, MODE_OFF, MODE_VOLTAGE
 from drivers.transports.base import Transport
-from turretd.config.schema import HilConfig
-from turretd.control.build import build_axis_controller
+from turretd.config.schema import AxisConfig, HilConfig
+from turretd.control.build import ControllerChoice, build_axis_controller, rate_limit_rad_s
+from turretd.control.trajectory import HOLD, JOG, MOVE, ReferenceGenerator
 from turretd.errors import TurretdError
 from turretd.metrics import step_metrics
 
+from . import commands as C
+from .lifecycle import ENABLED, FAULT, IDLE, STATE_CODES, Lifecycle
 from .profile import StepProfile
 from .stats import percentiles_us
 from .timing import DeadlineTimer
 
 HOST_STATE_RUNNING = 1
 HOST_STATE_STOPPING = 2
-REST_S = 0.3  # after the profile: hold where the axes are for this long, then disable
+REST_TIMEOUT_S = 3.0   # at shutdown: at most this long to bring the axes to rest
+MODE_CODES = {"hold": 0, "move": 1, "jog": 2, "step": 3}
 
 
 @dataclass
 class AxisRuntime:
     name: str
     index: int
+    config: AxisConfig
     devices: AxisDevices
     controller: object
     mode: int
-    enabled: bool = False
-    fault: str | None = None
-    fault_at_s: float | None = None
+    generator: ReferenceGenerator
+    choice: ControllerChoice
+    lifecycle: Lifecycle = field(default_factory=Lifecycle)
+    stepping: bool = False
+
+    @property
+    def enabled(self) -> bool:
+        return self.lifecycle.output_on
+
+    @property
+    def fault(self) -> str | None:
+        f = self.lifecycle.fault
+        return f.reason if f else None
+
+    @property
+    def rate_limit(self) -> float:
+        return self.config.limits.rate_max_rad_s or rate_limit_rad_s(self.config)
 
 
 @dataclass
 class Trace:
-    """Per-cycle record, preallocated for ``capacity`` cycles."""
+    """Per-cycle record for the run's result, preallocated for ``capacity`` cycles."""
 
     capacity: int
     axes: list[str]
@@ -72,18 +93,38 @@ class Trace:
                         for a in self.axes}
 
 
+class NullPort:
+    """No command API, no telemetry (offline tools, tests)."""
+
+    def poll(self):
+        return None
+
+    def reply(self, req_id, reply: dict) -> None:
+        pass
+
+    def event(self, event: dict) -> None:
+        pass
+
+    def push_state(self, values) -> None:
+        pass
+
+    def push_frame(self, t, direction, frame_id, data) -> None:
+        pass
+
+
 class Daemon:
-    """Builds drivers and controllers for a :class:`HilConfig` on ``transport``."""
+    """Drivers, controllers and lifecycles for a :class:`HilConfig` on ``transport``."""
 
     def __init__(self, cfg: HilConfig, transport: Transport, clock=time.monotonic,
-                 extra_transports: list[Transport] | None = None):
-        """``transport`` carries the commands and every device not on one of
-        ``extra_transports`` (serial lines); received frames from all go to one router."""
+                 extra_transports: list[Transport] | None = None, port=None, trace_s: float | None = None):
+        """``port`` connects the command API and telemetry (:class:`NullPort` if None);
+        ``trace_s``: seconds of per-cycle trace kept for the result (default: the profile)."""
         self.cfg = cfg
         self.extra_transports = extra_transports or []
         self.turret = cfg.turret
         self.transport = transport
         self.clock = clock
+        self.port = port or NullPort()
         self.period_s = 1.0 / cfg.loop.rate_hz
         self.router = FrameRouter()
         self.host = HostLink(transport)
@@ -91,22 +132,37 @@ class Daemon:
         for k, (name, axis_cfg) in enumerate(self.turret.axes.items()):
             dev = AxisDevices(transport, k)
             self.router.add(dev.routes())
-            ctl = build_axis_controller(axis_cfg, self.period_s)
+            choice = ControllerChoice()
+            ctl = build_axis_controller(axis_cfg, self.period_s, choice)
             mode = MODE_VOLTAGE if ctl.command_kind == "voltage" else MODE_CURRENT
-            self.axes.append(AxisRuntime(name, k, dev, ctl, mode))
+            rt = AxisRuntime(name, k, axis_cfg, dev, ctl, mode, None, choice)
+            rt.generator = ReferenceGenerator(0.0, rt.rate_limit, axis_cfg.limits.accel_max_rad_s2)
+            self.axes.append(rt)
+        self.by_name = {a.name: a for a in self.axes}
         self.profile = StepProfile(cfg.profile, [a.name for a in self.axes])
-        cycles = int(math.ceil((cfg.profile.duration_s + REST_S) * cfg.loop.rate_hz)) + 16
-        self.trace = Trace(cycles, [a.name for a in self.axes])
+        self.has_profile = bool(cfg.profile.moves)
+        keep = trace_s if trace_s is not None else (cfg.profile.duration_s + REST_TIMEOUT_S)
+        self.trace = Trace(int(math.ceil(keep * cfg.loop.rate_hz)) + 16, [a.name for a in self.axes])
         self.missed_cycles = 0
+        self.cycles = 0
         self.faults: list[dict] = []
         self._next_hb = 0.0
+        self.t_now = 0.0
+        self.started_at = clock()
         self._plan_cache = self._plan()
         st = self.trace.stage_ns
         self._stage_arrays = (st["read"], st["control"], st["encode"], st["send"], st["total"])
+        self._last_lateness_ns = 0
+        self._last_compute_ns = 0
 
+    # -- start-up ------------------------------------------------------------------------
     def start(self) -> None:
         for t in [self.transport, *self.extra_transports]:
-            t.start(self.router)
+            t.start(self._on_frame)
+
+    def _on_frame(self, t: float, frame_id: int, data: bytes) -> None:
+        self.port.push_frame(t, 0, frame_id, data)
+        self.router(t, frame_id, data)
 
     def wait_for_devices(self, timeout_s: float, lockstep: bool) -> None:
         """Until every encoder and gyro has been heard; else an error naming the silent ones."""
@@ -118,7 +174,7 @@ class Daemon:
                       for kind, link in (("encoder", a.devices.encoder), ("gyro", a.devices.gyro))
                       if link.latest is None]
             if not silent:
-                return
+                break
             if self.clock() > deadline:
                 raise TurretdError(f"no frames after {timeout_s:g} s from: {', '.join(silent)} "
                                    f"(is the simulator or the turret on {self.transport.name}?)")
@@ -126,62 +182,113 @@ class Daemon:
                 self.host.sync(0)
             time.sleep(0.01)
             self._heartbeat(self.clock(), HOST_STATE_RUNNING)
+        for ax in self.axes:
+            ax.lifecycle.sensors_live()
+            ax.generator.hold(ax.devices.encoder.latest[0])
+            self._event("state", ax.name, None, "sensors live: idle")
 
     def _heartbeat(self, now: float, state: int) -> None:
         if now >= self._next_hb:
             self.host.heartbeat(state)
             self._next_hb = now + 1.0 / self.cfg.loop.heartbeat_rate_hz
 
-    def _latch(self, ax: AxisRuntime, reason: str, now: float) -> None:
-        if ax.fault is None:
-            ax.fault, ax.fault_at_s = reason, now
-            ax.enabled = False
-            self.faults.append({"axis": ax.name, "reason": reason, "t_s": now})
+    def _event(self, kind: str, axis: str | None, code: str | None, message: str) -> None:
+        self.port.event({"t_s": self.t_now, "kind": kind, "axis": axis, "code": code, "message": message})
+
+    def _latch(self, ax: AxisRuntime, code: str, reason: str, now: float) -> None:
+        if ax.lifecycle.latch(code, reason, now):
+            ax.stepping = False
+            self.faults.append({"axis": ax.name, "code": code, "reason": reason, "t_s": now})
+            self._event("fault", ax.name, code, reason)
+
+    # -- enable / disable ----------------------------------------------------------------
+    def _enable(self, ax: AxisRuntime) -> str | None:
+        refusal = ax.lifecycle.enable()
+        if refusal:
+            return refusal
+        enc = ax.devices.encoder.latest
+        ax.generator.hold(enc[0] if enc else 0.0)
+        ax.controller.reset()
+        self._event("state", ax.name, None, "enabled")
+        return None
+
+    def _disable(self, ax: AxisRuntime) -> None:
+        was = ax.lifecycle.state
+        ax.lifecycle.disable()
+        ax.stepping = False
+        if was == ENABLED:
+            self._event("state", ax.name, None, "disabled")
+
+    def enable_all(self) -> None:
+        for ax in self.axes:
+            ax.lifecycle.sensors_live()
+            self._enable(ax)
+        self.profile.start({ax.name: ax.generator.position for ax in self.axes})
+
+    def disable_all(self) -> None:
+        for _ in range(3):  # more than once: a single lost frame must not leave a motor driven
+            for ax in self.axes:
+                self._disable(ax)
+                ax.devices.command.send(MODE_OFF, False, 0.0)
 
     # -- one cycle ----------------------------------------------------------------------
     def _plan(self) -> list:
         """Per axis, everything the cycle touches, looked up once (not per cycle)."""
         tr = self.trace
-        return [(ax, ax.devices.encoder, ax.devices.gyro, ax.controller, ax.devices.command,
+        return [(ax, ax.devices.encoder, ax.devices.gyro, ax.generator, ax.devices.command,
                  tr.signals[ax.name]["reference"], tr.signals[ax.name]["position"],
-                 tr.signals[ax.name]["rate"], tr.signals[ax.name]["command"], tr.signals[ax.name]["kp"])
+                 tr.signals[ax.name]["rate"], tr.signals[ax.name]["command"], tr.signals[ax.name]["kp"],
+                 ax.devices.feedback)
                 for ax in self.axes]
 
-    def cycle(self, t_profile: float, dt: float, now: float, lateness_ns: int, rest: bool) -> None:
+    def cycle(self, t_profile: float, dt: float, now: float, lateness_ns: int) -> None:
         pc = time.perf_counter_ns
         t0 = pc()
+        self.t_now = t_profile
         plan = self._plan_cache
         stale = self.cfg.loop.stale_after_s
-        # read
         reads = []
         for entry in plan:
             ax = entry[0]
             enc, gyro = entry[1].latest, entry[2].latest
             if enc is None or gyro is None:
-                self._latch(ax, "no sensor readings", now)
+                self._latch(ax, "no_readings", "no sensor readings", now)
                 reads.append((0.0, 0.0))
                 continue
             if now - enc[1] > stale:
-                self._latch(ax, f"stale encoder: {1e3 * (now - enc[1]):.1f} ms old", now)
+                self._latch(ax, "stale_encoder", f"stale encoder: {1e3 * (now - enc[1]):.1f} ms old", now)
             elif now - gyro[1] > stale:
-                self._latch(ax, f"stale gyro: {1e3 * (now - gyro[1]):.1f} ms old", now)
+                self._latch(ax, "stale_gyro", f"stale gyro: {1e3 * (now - gyro[1]):.1f} ms old", now)
+            fb = entry[10].latest
+            if fb is not None and fb[3] and ax.lifecycle.state == ENABLED:
+                self._latch(ax, "driver_fault", f"driver reports fault bits {fb[3]:#04x}", now)
             reads.append((enc[0], gyro[0]))
         t1 = pc()
-        # update
         profile = self.profile
         outs = []
         for entry, (pos, rate) in zip(plan, reads):
             ax = entry[0]
-            ref = profile.reference[ax.name] if rest else profile.at(ax.name, t_profile)
-            outs.append((ref, entry[3].update(ref, pos, rate, dt) if ax.enabled else 0.0))
+            if ax.lifecycle.state == ENABLED:
+                gen = entry[3]
+                if self.has_profile:
+                    target = profile.due(ax.name, t_profile)
+                    if target is not None:
+                        gen.hold(target)  # a profile move is a step of the reference
+                ref = gen.update(dt)
+                u = ax.controller.update(ref, pos, rate, dt)
+            else:
+                ref, u = pos, 0.0
+            outs.append((ref, u))
         t2 = pc()
-        # write: encode, then send
         frames = [entry[4].encode(entry[0].mode if entry[0].enabled else MODE_OFF, entry[0].enabled, u)
                   for entry, (_, u) in zip(plan, outs)]
         t3 = pc()
+        port = self.port
         for entry, frame in zip(plan, frames):
-            entry[4].transmit(frame)
-        self._heartbeat(now, HOST_STATE_STOPPING if rest else HOST_STATE_RUNNING)
+            link = entry[4]
+            if link.transmit(frame):
+                port.push_frame(now, 1, link.frame_id, frame)
+        self._heartbeat(now, HOST_STATE_RUNNING)
         t4 = pc()
         tr = self.trace
         n = tr.n
@@ -192,60 +299,237 @@ class Daemon:
             st[0][n], st[1][n], st[2][n], st[3][n], st[4][n] = t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0
             for entry, (pos, rate), (ref, u) in zip(plan, reads, outs):
                 entry[5][n], entry[6][n], entry[7][n], entry[8][n] = ref, pos, rate, u
-                entry[9][n] = entry[3].law.kp
+                entry[9][n] = entry[0].controller.law.kp
             tr.n = n + 1
+        self.cycles += 1
+        self._last_lateness_ns, self._last_compute_ns = lateness_ns, t4 - t0
+        self._telemetry(t_profile, reads, outs)
+        req = port.poll()
+        if req is not None:
+            req_id, cmd = req
+            try:
+                reply = self.handle(cmd)
+            except Exception as err:  # a command must never take the loop down
+                reply = C.refuse(f"internal error: {type(err).__name__}: {err}")
+            port.reply(req_id, reply)
+
+    def _telemetry(self, t: float, reads, outs) -> None:
+        values = [t, float(self.cycles), self._last_lateness_ns / 1e3, self._last_compute_ns / 1e3,
+                  float(self.missed_cycles)]
+        for ax, (pos, rate), (ref, u) in zip(self.axes, reads, outs):
+            gen = ax.generator
+            law = ax.controller.law
+            fb = ax.devices.feedback.latest
+            mode = "step" if ax.stepping else gen.mode
+            values += (STATE_CODES[ax.lifecycle.state], MODE_CODES[mode], ref, gen.rate, pos, rate,
+                       ref - pos, getattr(law, "prediction", 0.0), law.kp, ax.controller.position_output,
+                       u, fb[0] if fb else 0.0)
+        self.port.push_state(values)
+
+    # -- commands -------------------------------------------------------------------------
+    def _axis(self, name: str) -> AxisRuntime:
+        ax = self.by_name.get(name)
+        if ax is None:
+            raise KeyError(f"no axis {name!r}; axes: {', '.join(self.by_name)}")
+        return ax
+
+    def _in_limits(self, ax: AxisRuntime, target: float) -> str | None:
+        lim = ax.config.limits
+        if lim.position_min_rad is not None and target < lim.position_min_rad:
+            return f"{target:.6g} rad is below the {ax.name} limit {lim.position_min_rad:g} rad"
+        if lim.position_max_rad is not None and target > lim.position_max_rad:
+            return f"{target:.6g} rad is above the {ax.name} limit {lim.position_max_rad:g} rad"
+        return None
+
+    def handle(self, cmd) -> dict:
+        """Apply one command; the reply says ok or why not."""
+        verb = type(cmd).__struct_config__.tag
+        if verb == "status":
+            return {"ok": True, **self.status()}
+        if verb == "config":
+            return {"ok": True, "config": msgspec.to_builtins(self.cfg)}
+        if verb == "faults":
+            return {"ok": True, "faults": self.faults,
+                    "latched": {a.name: a.lifecycle.fault.as_dict() for a in self.axes if a.lifecycle.fault}}
+        names = [a.name for a in self.axes] if getattr(cmd, "axis", "") is None else [cmd.axis]
+        try:
+            targets = [self._axis(n) for n in names]
+        except KeyError as err:
+            return C.refuse(str(err.args[0]))
+        for ax in targets:
+            refusal = ax.lifecycle.allows(verb)
+            if refusal and not (verb in ("disable", "stop", "clear_faults") and cmd.axis is None):
+                return C.refuse(f"{ax.name}: {refusal}")
+        if verb == "enable":
+            refusal = self._enable(targets[0])
+            return C.refuse(refusal) if refusal else {"ok": True, "state": ENABLED}
+        if verb == "disable":
+            for ax in targets:
+                self._disable(ax)
+            return {"ok": True}
+        if verb == "clear_faults":
+            cleared = []
+            for ax in targets:
+                if ax.lifecycle.state != FAULT:
+                    continue
+                refusal = ax.lifecycle.clear(self._fault_cause(ax))
+                if refusal:
+                    return C.refuse(f"{ax.name}: {refusal}")
+                cleared.append(ax.name)
+                self._event("state", ax.name, None, "fault cleared: idle")
+            return {"ok": True, "cleared": cleared}
+        ax = targets[0] if targets else None
+        if verb == "stop":
+            for a in targets:
+                if a.lifecycle.state == ENABLED:
+                    a.stepping = False
+                    a.generator.stop()
+            return {"ok": True}
+        if verb == "move":
+            target = cmd.position_rad + (ax.generator.target if cmd.relative and ax.generator.mode == MOVE
+                                         else ax.generator.position if cmd.relative else 0.0)
+            refusal = self._in_limits(ax, target)
+            if cmd.rate_rad_s is not None and not 0 < cmd.rate_rad_s <= ax.rate_limit:
+                refusal = refusal or f"rate {cmd.rate_rad_s:g} rad/s outside (0, {ax.rate_limit:g}]"
+            if cmd.accel_rad_s2 is not None and not 0 < cmd.accel_rad_s2 <= ax.config.limits.accel_max_rad_s2:
+                refusal = refusal or (f"acceleration {cmd.accel_rad_s2:g} rad/s² outside "
+                                      f"(0, {ax.config.limits.accel_max_rad_s2:g}]")
+            if refusal:
+                return C.refuse(refusal)
+            ax.stepping = False
+            ax.generator.move_to(target, cmd.rate_rad_s, cmd.accel_rad_s2)
+            return {"ok": True, "target_rad": target}
+        if verb == "rate":
+            if abs(cmd.rate_rad_s) > ax.rate_limit:
+                return C.refuse(f"rate {cmd.rate_rad_s:g} rad/s beyond the {ax.name} limit {ax.rate_limit:g} rad/s")
+            lim = ax.config.limits
+            if lim.position_min_rad is not None or lim.position_max_rad is not None:
+                return C.refuse(f"{ax.name} has position limits: jog it with moves, not at a rate")
+            ax.stepping = False
+            ax.generator.jog(cmd.rate_rad_s, cmd.accel_rad_s2)
+            return {"ok": True}
+        if verb == "step":
+            start = ax.generator.position
+            target = start + cmd.amplitude_rad
+            refusal = self._in_limits(ax, target)
+            if cmd.amplitude_rad == 0 or not 0 < cmd.duration_s <= 600:
+                refusal = refusal or "a step needs a non-zero amplitude and a duration in (0, 600] s"
+            if refusal:
+                return C.refuse(refusal)
+            ax.generator.hold(target)
+            ax.stepping = True
+            return {"ok": True, "t_start_s": self.t_now, "from_rad": start, "to_rad": target,
+                    "duration_s": cmd.duration_s, "settling_band": cmd.settling_band}
+        if verb == "gains":
+            from dataclasses import replace
+            new = replace(ax.choice, **{k: v for k, v in (("controller", cmd.controller), ("kp", cmd.kp),
+                                                       ("ki", cmd.ki), ("kd", cmd.kd)) if v is not None})
+            try:
+                ctl = build_axis_controller(ax.config, self.period_s, new)
+            except (ValueError, TypeError) as err:
+                return C.refuse(str(err))
+            if ctl.command_kind != ax.controller.command_kind:
+                return C.refuse("the new controller drives the motor differently; restart with a new config")
+            ax.controller, ax.choice = ctl, new
+            self._plan_cache = self._plan()
+            self._event("gains", ax.name, None, f"controller {new.controller or ax.config.control.controller}, "
+                                                f"kp {new.kp}, ki {new.ki}, kd {new.kd}")
+            return {"ok": True, **self._gains(ax)}
+        return C.refuse(f"unhandled command {verb!r}")
+
+    def _fault_cause(self, ax: AxisRuntime) -> str | None:
+        """What still holds the axis's fault, or None if its cause is gone."""
+        now = self.clock()
+        f = ax.lifecycle.fault
+        stale = self.cfg.loop.stale_after_s
+        enc, gyro, fb = ax.devices.encoder.latest, ax.devices.gyro.latest, ax.devices.feedback.latest
+        if f.code in ("stale_encoder", "no_readings") and (enc is None or now - enc[1] > stale):
+            return "the encoder is still silent"
+        if f.code in ("stale_gyro", "no_readings") and (gyro is None or now - gyro[1] > stale):
+            return "the gyro is still silent"
+        if f.code == "driver_fault" and fb is not None and fb[3]:
+            return f"the driver still reports fault bits {fb[3]:#04x}"
+        return None
+
+    def _gains(self, ax: AxisRuntime) -> dict:
+        c = ax.config.control
+        law = ax.controller.law
+        return {"structure": ax.controller.structure, "controller": ax.choice.controller or c.controller,
+                "kp": law.kp, "ki": getattr(law, "ki", None), "kd": getattr(law, "kd", None)}
+
+    def status(self) -> dict:
+        axes = {}
+        for ax in self.axes:
+            enc, gyro = ax.devices.encoder.latest, ax.devices.gyro.latest
+            gen = ax.generator
+            pos = enc[0] if enc else None
+            settled = (ax.lifecycle.state == ENABLED and gen.mode == HOLD and pos is not None
+                       and abs(gen.position - pos) <= ax.config.limits.settle_band_rad)
+            axes[ax.name] = {
+                "state": ax.lifecycle.state, "mode": "step" if ax.stepping else gen.mode,
+                "position_rad": pos, "rate_rad_s": gyro[0] if gyro else None,
+                "reference_rad": gen.position, "target_rad": gen.target if gen.mode != JOG else None,
+                "settled": settled, "fault": ax.lifecycle.fault.as_dict() if ax.lifecycle.fault else None,
+                **self._gains(ax), "limits": msgspec.to_builtins(ax.config.limits),
+                "links": {"encoder": ax.devices.encoder.health.as_dict(), "gyro": ax.devices.gyro.health.as_dict(),
+                          "feedback": ax.devices.feedback.health.as_dict()}}
+        return {"turret": self.turret.name, "axes": axes, "t_s": self.t_now,
+                "loop": {"rate_hz": self.cfg.loop.rate_hz, "cycles": self.cycles,
+                         "missed_cycles": self.missed_cycles,
+                         "lateness_us": self._last_lateness_ns / 1e3, "compute_us": self._last_compute_ns / 1e3}}
 
     # -- whole runs ---------------------------------------------------------------------
-    def enable_all(self) -> None:
-        positions = {}
-        for ax in self.axes:
-            enc = ax.devices.encoder.latest
-            positions[ax.name] = enc[0] if enc else 0.0
-            ax.controller.reset()
-            ax.enabled = ax.fault is None
-        self.profile.start(positions)
+    def _done(self, t: float, stop) -> bool:
+        if stop.is_set():
+            return True
+        return self.has_profile and self.cfg.profile.then == "exit" and t >= self.cfg.profile.duration_s
 
-    def disable_all(self) -> None:
-        for _ in range(3):  # more than once: a single lost frame must not leave a motor driven
-            for ax in self.axes:
-                ax.enabled = False
-                ax.devices.command.send(MODE_OFF, False, 0.0)
+    def _begin_rest(self) -> float:
+        """Shutdown: every enabled axis decelerates to rest; returns the rest deadline (s of loop time)."""
+        for ax in self.axes:
+            if ax.lifecycle.state == ENABLED:
+                ax.stepping = False
+                ax.generator.stop()
+        self.host.heartbeat(HOST_STATE_STOPPING)
+        return REST_TIMEOUT_S
+
+    def _at_rest(self) -> bool:
+        return all(ax.lifecycle.state != ENABLED or ax.generator.mode == HOLD for ax in self.axes)
 
     def run_realtime(self, stop) -> None:
         timer = DeadlineTimer(self.period_s)
         prev = timer.t0_ns
-        total = self.cfg.profile.duration_s
-        rest_from = None
+        rest_until = None
         while True:
             wake = timer.wait()
             self.missed_cycles += wake.missed
             dt = (wake.woke_ns - prev) / 1e9
             prev = wake.woke_ns
-            t = (wake.index) * self.period_s
-            if rest_from is None and (t >= total or stop.is_set()):
-                rest_from = t
-                self._hold_here()
-            if rest_from is not None and t - rest_from >= REST_S:
+            t = wake.index * self.period_s
+            if rest_until is None and self._done(t, stop):
+                rest_until = t + self._begin_rest()
+            if rest_until is not None and (self._at_rest() or t >= rest_until):
                 break
-            self.cycle(t, dt, self.clock(), wake.lateness_ns, rest_from is not None)
+            self.cycle(t, dt, self.clock(), wake.lateness_ns)
         self.disable_all()
 
     def run_lockstep(self, stop) -> None:
-        total_cycles = int(round(self.cfg.profile.duration_s / self.period_s))
-        rest_cycles = int(round(REST_S / self.period_s))
         timeout = self.cfg.loop.lockstep_timeout_s
-        rest = False
-        for k in range(total_cycles + rest_cycles):
-            if not rest and (k >= total_cycles or stop.is_set()):
-                rest = True
-                self._hold_here()
+        rest_until = None
+        k = 0
+        while True:
+            t = k * self.period_s
+            if rest_until is None and self._done(t, stop):
+                rest_until = t + self._begin_rest()
                 if stop.is_set():
                     break
+            if rest_until is not None and (self._at_rest() or t >= rest_until):
+                break
             if k > 0:
                 self.host.sync(k)
             self._await_tick(k & 0xFF, timeout)
-            now = self.clock()
-            self.cycle(k * self.period_s, self.period_s, now, 0, rest)
+            self.cycle(t, self.period_s, self.clock(), 0)
+            k += 1
         self.disable_all()
 
     def _await_tick(self, counter: int, timeout: float) -> None:
@@ -255,17 +539,11 @@ class Daemon:
                 while link.latest is None or link.latest[2] != counter:
                     left = deadline - self.clock()
                     if left <= 0:
-                        self._latch(ax, f"lock-step: no {link.codec.name} for tick counter {counter}",
-                                    self.clock())
+                        self._latch(ax, "lockstep_timeout",
+                                    f"lock-step: no {link.codec.name} for tick counter {counter}", self.clock())
                         return
                     link.event.wait(left)
                     link.event.clear()
-
-    def _hold_here(self) -> None:
-        for ax in self.axes:
-            enc = ax.devices.encoder.latest
-            if enc is not None:
-                self.profile.reference[ax.name] = enc[0]
 
     # -- results ------------------------------------------------------------------------
     def result(self, settling_band: float = 0.02) -> dict:
@@ -274,7 +552,7 @@ class Daemon:
         t = np.frombuffer(tr.t, dtype=float)[:n]
         out = {"axes": {}, "faults": self.faults, "cycles": n, "transport": self.transport.stats.as_dict(),
                "transport_name": self.transport.name,
-               "serial_links": {t.name: t.stats.as_dict() for t in self.extra_transports}}
+               "serial_links": {t_.name: t_.stats.as_dict() for t_ in self.extra_transports}}
         for ax in self.axes:
             s = {k: np.frombuffer(v, dtype=float)[:n] for k, v in tr.signals[ax.name].items()}
             moves = self.profile.moves[ax.name]

@@ -27,3 +27,16 @@ class StepProfile:
             i += 1
         self._next[axis] = i
         return self.reference[axis]
+
+    def due(self, axis: str, t: float) -> float | None:
+        """The target of a move of ``axis`` that falls due at ``t`` (once), else None."""
+        moves = self.moves[axis]
+        i = self._next[axis]
+        target = None
+        while i < len(moves) and moves[i][0] <= t:
+            target = moves[i][1]
+            i += 1
+        self._next[axis] = i
+        if target is not None:
+            self.reference[axis] = target
+        return target

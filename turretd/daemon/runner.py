@@ -61,41 +61,72 @@ def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
             "bad_commands": [d.bad_commands for d in sim.stats.drivers]}
 
 
+def start_telemetry(cfg: HilConfig, n_axes: int):
+    """The telemetry process and the loop's port to it, or (None, None) if both are off."""
+    if not (cfg.zenoh.enabled or cfg.recording.enabled):
+        return None, None
+    import multiprocessing as mp
+
+    import msgspec
+
+    from ..telemetry import service
+    from ..telemetry.port import DaemonPort
+    ctx = mp.get_context("spawn")
+    ours, theirs = ctx.Pipe(duplex=True)
+    decimation = max(1, round(cfg.loop.rate_hz / cfg.zenoh.state_rate_hz))
+    port = DaemonPort(n_axes, ours, cfg.telemetry.ring_records, cfg.telemetry.frame_ring_records,
+                      decimation, cfg.recording.enabled and cfg.recording.raw_frames)
+    proc = ctx.Process(target=service.main, args=(msgspec.to_builtins(cfg), port.names, theirs),
+                       name="turretd-telemetry")
+    proc.start()
+    theirs.close()
+    return port, proc
+
+
 def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print(s, file=sys.stderr),
-               transport=None, stop: threading.Event | None = None) -> dict:
-    """Connect, wait for the devices, run the profile, bring the axes to rest, disable.
+               transport=None, stop: threading.Event | None = None, notifier=None) -> dict:
+    """Connect, wait for the devices, run (profile or service), bring the axes to rest, disable.
 
     ``transport`` and ``stop`` may be given (tests, embedding); otherwise the configured bus
-    is opened and SIGTERM/SIGINT stop the run.
+    is opened and SIGTERM/SIGINT stop the run. With profile moves the axes are enabled and
+    the profile runs; without, the axes stay idle until commanded.
     """
+    from .notify import LoopHealth, Notifier
     lockstep = cfg.loop.lockstep if lockstep is None else lockstep
     if stop is None:
         stop = _stop_on_signals()
+    notifier = notifier or Notifier()
     # A helper thread holding the GIL delays the loop by up to the switch interval (5 ms by
     # default): make the interpreter hand it over sooner.
     sys.setswitchinterval(2e-4)
+    port, proc = start_telemetry(cfg, len(cfg.turret.axes))  # before any thread of ours
     transport = transport or open_bus(cfg.bus)
     extra = open_serial_links(cfg)
     for t in [transport, *extra.values()]:
         if not lockstep:
             t.helper_priority = cfg.loop.helper_priority
-    daemon = Daemon(cfg, transport, extra_transports=list(extra.values()))
+    trace_s = (cfg.profile.duration_s if cfg.profile.moves else 10.0) + 3.0
+    daemon = Daemon(cfg, transport, extra_transports=list(extra.values()), port=port, trace_s=trace_s)
     rt = None
     wall = 0.0
     try:
         daemon.start()  # the reader thread starts before the loop raises its priority
         daemon.wait_for_devices(cfg.loop.startup_timeout_s, lockstep)
+        if cfg.profile.moves:
+            daemon.enable_all()
+        notifier.start_watchdog(LoopHealth(daemon), lambda: _status_line(daemon))
         if not lockstep:
             lc = cfg.loop
             rt = realtime.apply(lc.scheduler, lc.priority, lc.cpu_affinity, lc.lock_memory,
                                 lc.cpu_dma_latency, 1.0 / lc.rate_hz)
             for note in rt.notes:
                 log(f"turretd run: {note}")
-        daemon.enable_all()
+        notifier.ready(_status_line(daemon))
         started = time.monotonic()
         (daemon.run_lockstep if lockstep else daemon.run_realtime)(stop)
         wall = time.monotonic() - started
     finally:
+        notifier.stopping()
         daemon.disable_all()
         if rt is not None:
             realtime.release()
@@ -103,11 +134,22 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
         transport.close()
         for t in extra.values():
             t.close()
+        if port is not None:
+            port.close()
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+        notifier.close()
     result = daemon.result()
     result["mode"] = "lockstep" if lockstep else "realtime"
     result["wall_s"] = wall
     result["realtime"] = rt.as_dict() if rt else None
     return result
+
+
+def _status_line(daemon) -> str:
+    states = ", ".join(f"{a.name} {a.lifecycle.state}" for a in daemon.axes)
+    return f"{daemon.cycles} cycles, {daemon.missed_cycles} missed; {states}"
 
 
 def open_serial_links(cfg: HilConfig) -> dict:

@@ -1,0 +1,244 @@
+"""Commands against a running daemon: status, enable, disable, move, rate, stop, gains, faults,
+watch (and ``step`` without ``--offline``). Every reply is ok or a refusal with the reason;
+a refusal exits with status 1."""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import sys
+import time
+
+import click
+
+from ..errors import TurretdError
+from ..report import fmt
+from ..units import parse_angle
+from .options import ANGLE, DURATION
+
+
+def client_options(f):
+    f = click.option("--name", default=None, help="turret name (default: the one daemon that is alive)")(f)
+    f = click.option("--endpoint", "endpoints", multiple=True,
+                     help="daemon's Zenoh endpoint (default tcp/127.0.0.1:7447)")(f)
+    return f
+
+
+def _client(endpoints, name):
+    from ..client import Client
+    return Client(list(endpoints) or None, name)
+
+
+def _emit(reply: dict, as_json: bool, text: str | None = None) -> None:
+    if as_json:
+        click.echo(json.dumps(reply, default=float))
+    elif reply.get("ok"):
+        click.echo(text or "ok")
+    if not reply.get("ok"):
+        if not as_json:
+            click.echo(f"refused: {reply.get('reason')}", err=True)
+        sys.exit(1)
+
+
+def _deg(x):
+    return "—" if x is None else f"{math.degrees(x):10.4f}°"
+
+
+def status_table(st: dict) -> str:
+    lines = [f"turret {st['turret']}  t {st['t_s']:.2f} s  cycles {st['loop']['cycles']}  "
+             f"missed {st['loop']['missed_cycles']}",
+             f"{'axis':<6}{'state':<10}{'mode':<7}{'position':>12}{'reference':>12}{'error':>12}  fault"]
+    for name, a in st["axes"].items():
+        err = None if a["position_rad"] is None else a["reference_rad"] - a["position_rad"]
+        fault = f"{a['fault']['code']}: {a['fault']['reason']}" if a["fault"] else ""
+        lines.append(f"{name:<6}{a['state']:<10}{a['mode']:<7}{_deg(a['position_rad']):>12}"
+                     f"{_deg(a['reference_rad']):>12}{_deg(err):>12}  {fault}")
+    return "\n".join(lines)
+
+
+def _command(name: str, help_: str):
+    def deco(f):
+        @click.command(name, help=help_)
+        @client_options
+        @click.option("--json", "as_json", is_flag=True, help="print the reply as JSON")
+        @functools.wraps(f)
+        def wrapper(endpoints, name, as_json, **kw):
+            try:
+                with _client(endpoints, name) as c:
+                    return f(c, as_json, **kw)
+            except TurretdError as err:
+                click.echo(f"turretd: error: {err}", err=True)
+                sys.exit(2)
+        return wrapper
+    return deco
+
+
+@_command("status", "Print the state of every axis.")
+def status_cmd(c, as_json):
+    r = c.request("status")
+    _emit(r, as_json, status_table(r) if r.get("ok") else None)
+
+
+@click.option("--axis", required=True)
+@_command("enable", "Power an axis's driver and hold where it is.")
+def enable_cmd(c, as_json, axis):
+    _emit(c.request("enable", {"axis": axis}), as_json, f"{axis} enabled")
+
+
+@click.option("--axis", default=None, help="default: every axis")
+@_command("disable", "Switch an axis's driver off (the brake engages).")
+def disable_cmd(c, as_json, axis):
+    _emit(c.request("disable", {"axis": axis}), as_json, "disabled")
+
+
+@click.option("--axis", default=None, help="default: every axis")
+@_command("stop", "Decelerate to rest at the acceleration limit and hold.")
+def stop_cmd(c, as_json, axis):
+    _emit(c.request("stop", {"axis": axis}), as_json, "stopping")
+
+
+def _wait_settled(c, axis: str, timeout_s: float, as_json: bool) -> dict:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        st = c.request("status")
+        a = st["axes"][axis]
+        if a["fault"]:
+            return {"ok": False, "reason": f"{axis} faulted during the move: {a['fault']['reason']}"}
+        if a["state"] != "enabled":
+            return {"ok": False, "reason": f"{axis} is {a['state']}: the move was abandoned"}
+        if a["settled"]:
+            return {"ok": True, "axis": axis, "position_rad": a["position_rad"], "target_rad": a["target_rad"]}
+        if time.monotonic() > deadline:
+            return {"ok": False, "reason": f"{axis} did not settle within {timeout_s:g} s "
+                                           f"(at {math.degrees(a['position_rad']):.4f}°)"}
+        if not as_json:
+            click.echo(f"\r{axis} {_deg(a['position_rad'])} → {_deg(a['target_rad'])}", nl=False, err=True)
+        time.sleep(0.05)
+
+
+@click.argument("position", type=ANGLE)
+@click.option("--axis", required=True)
+@click.option("--relative", is_flag=True, help="move by POSITION from where the axis is going")
+@click.option("--rate", "rate", type=ANGLE, default=None, help="speed limit per second (≤ the axis's)")
+@click.option("--accel", "accel", type=ANGLE, default=None, help="acceleration limit per s² (≤ the axis's)")
+@click.option("--wait", is_flag=True, help="return once the move has settled, or fail with the reason")
+@click.option("--timeout", "timeout_s", type=DURATION, default="60s", show_default=True)
+@_command("move", "Move an axis to an angle (10deg, 0.2rad, 5mrad) along a smooth, limited profile.")
+def move_cmd(c, as_json, position, axis, relative, rate, accel, wait, timeout_s):
+    r = c.request("move", {"axis": axis, "position_rad": position, "relative": relative,
+                           "rate_rad_s": rate, "accel_rad_s2": accel})
+    if r.get("ok") and wait:
+        r = _wait_settled(c, axis, timeout_s, as_json)
+        if not as_json:
+            click.echo("", err=True)
+    _emit(r, as_json, f"{axis} at {_deg(r.get('position_rad'))}" if wait else
+          f"{axis} moving to {_deg(r.get('target_rad'))}")
+
+
+@click.argument("rate", type=ANGLE)
+@click.option("--axis", required=True)
+@_command("rate", "Turn an axis at a rate (per second: 5deg, 0.1rad) until told otherwise.")
+def rate_cmd(c, as_json, rate, axis):
+    _emit(c.request("rate", {"axis": axis, "rate_rad_s": rate}), as_json, f"{axis} at {math.degrees(rate):g}°/s")
+
+
+@click.option("--axis", required=True)
+@click.option("--controller", default=None)
+@click.option("--kp", type=float, default=None)
+@click.option("--ki", type=float, default=None)
+@click.option("--kd", type=float, default=None)
+@_command("gains", "Show an axis's controller and gains, or set them (axis idle).")
+def gains_cmd(c, as_json, axis, controller, kp, ki, kd):
+    if controller is None and kp is None and ki is None and kd is None:
+        st = c.request("status")
+        if axis not in st["axes"]:
+            _emit({"ok": False, "reason": f"no axis {axis!r}"}, as_json)
+        a = st["axes"][axis]
+        r = {"ok": True, **{k: a[k] for k in ("structure", "controller", "kp", "ki", "kd")}}
+    else:
+        r = c.request("gains", {"axis": axis, "controller": controller, "kp": kp, "ki": ki, "kd": kd})
+    _emit(r, as_json, f"{axis}: {r.get('controller')} ({r.get('structure')}) kp {r.get('kp')} "
+                      f"ki {r.get('ki')} kd {r.get('kd')}")
+
+
+@click.option("--clear", is_flag=True, help="clear latched faults whose cause is gone")
+@click.option("--axis", default=None)
+@_command("faults", "List faults (latched and past), or clear them.")
+def faults_cmd(c, as_json, clear, axis):
+    if clear:
+        r = c.request("clear_faults", {"axis": axis})
+        _emit(r, as_json, f"cleared: {', '.join(r.get('cleared', [])) or 'nothing latched'}")
+        return
+    r = c.request("faults")
+    text = "\n".join([f"{k}: LATCHED {v['code']}: {v['reason']} (t {v['t_s']:.3f})" for k, v in r.get("latched", {}).items()]
+                     + [f"t {f['t_s']:.3f} {f['axis']}: {f['code']}: {f['reason']}" for f in r.get("faults", [])]) \
+        or "no faults"
+    _emit(r, as_json, text)
+
+
+@click.option("--count", type=int, default=None, help="stop after this many refreshes")
+@click.option("--interval", type=DURATION, default="0.2s", show_default=True)
+@_command("watch", "A live view of every axis (Ctrl-C to leave).")
+def watch_cmd(c, as_json, count, interval):
+    latest: dict[str, dict] = {}
+    timing: dict = {}
+
+    def on_state(sample):
+        d = json.loads(sample.payload.to_bytes())
+        latest[d["axis"]] = d
+
+    def on_timing(sample):
+        timing.update(json.loads(sample.payload.to_bytes()))
+
+    subs = [c.subscribe("*/state", on_state), c.subscribe("timing", on_timing)]
+    n = 0
+    try:
+        while count is None or n < count:
+            time.sleep(interval)
+            n += 1
+            if as_json:
+                click.echo(json.dumps({"axes": latest, "timing": timing}))
+                continue
+            lines = [f"turret {c.name}  lateness p50 {fmt(timing.get('lateness_p50_us'))} µs, max "
+                     f"{fmt(timing.get('lateness_max_us'))} µs, missed {timing.get('missed_cycles', '—')}, "
+                     f"telemetry drops {timing.get('ring_dropped', '—')}"]
+            for name, d in sorted(latest.items()):
+                lines.append(f"{name:<5}{d['state']:<9}{d['mode']:<6} pos {_deg(d['position_rad'])} ref "
+                             f"{_deg(d['reference_rad'])} err {math.degrees(d['error_rad']) * 3600:9.1f}\" "
+                             f"cmd {d['command']:8.3f} {'A' if d['command_kind'] == 'current' else 'V'} kP {d['kp']:.4g}")
+            sys.stdout.write("\x1b[H\x1b[2J" if sys.stdout.isatty() else "")
+            click.echo("\n".join(lines))
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for s in subs:
+            s.undeclare()
+
+
+COMMANDS = [status_cmd, enable_cmd, disable_cmd, stop_cmd, move_cmd, rate_cmd, gains_cmd, faults_cmd, watch_cmd]
+
+
+def live_step(endpoints, name, axis, amplitude, duration, settling_band, as_json, plot):
+    """``turretd step`` against the live daemon: the same metrics table as the offline step."""
+    try:
+        with _client(endpoints, name) as c:
+            if axis is None:
+                raise TurretdError("--axis is needed for a step on the live daemon")
+            if not as_json:
+                click.echo(f"stepping {axis} by {amplitude:g} rad for {duration:g} s …", err=True)
+            r = c.request("step", {"axis": axis, "amplitude_rad": amplitude, "duration_s": duration,
+                                   "settling_band": settling_band}, timeout=duration + 15.0)
+    except TurretdError as err:
+        click.echo(f"turretd: error: {err}", err=True)
+        sys.exit(2)
+    if as_json or not r.get("ok"):
+        _emit(r, as_json)
+        return
+    from ..report import ROWS
+    lines = [f"live step on {axis}: {r['amplitude_rad']:g} rad, band ±{settling_band * 100:g} %",
+             f"{'metric':<28}{axis:>14}", "-" * 42]
+    for key, label, unit, scale in ROWS:
+        v = r.get(key)
+        lines.append(f"{label + (f' [{unit}]' if unit else ''):<28}{fmt(None if v is None else v * scale):>14}")
+    click.echo("\n".join(lines))

@@ -1,0 +1,286 @@
+"""The telemetry process: Zenoh telemetry and command API, MCAP recording.
+
+Key expressions (``<name>`` is the turret's name unless ``zenoh.name`` says otherwise):
+
+=================================  ===========================================================
+``turret/<name>/<axis>/state``     AxisState JSON, every cycle (or ``zenoh.state_rate_hz``)
+``turret/<name>/timing``           TimingSummary JSON, 10 Hz: lateness, compute, drops
+``turret/<name>/events``           Event JSON: lifecycle changes, faults, gains
+``turret/<name>/alive``            liveliness token of the daemon
+``turret/<name>/cmd/<verb>``       queryable: the command API (turretd.daemon.commands)
+``turret/<name>/schema/<kind>``    queryable: the JSON schema of each payload kind
+=================================  ===========================================================
+
+It runs in its own process, fed by the loop through rings and a pipe
+(:mod:`turretd.telemetry.port`); it ignores SIGINT and SIGTERM and stops when the daemon
+tells it to, or when the daemon's end of the pipe closes, after closing the recording.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import signal
+import threading
+import time
+
+import msgspec
+
+from ..config.schema import HilConfig
+from ..daemon import commands as C
+from ..metrics import step_metrics
+from .records import FRAME_RECORD, CommandLog, Event, RawFrame, TimingSummary, json_schema, state_struct, unflatten
+from .recording import Recorder
+from .ring import Ring
+
+
+def zenoh_config(listen: list[str], connect: list[str], mode: str = "peer"):
+    """A Zenoh config with multicast and gossip scouting off and explicit endpoints only."""
+    import zenoh
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(mode))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/enabled", "false")
+    c.insert_json5("listen/endpoints", json.dumps(listen))
+    c.insert_json5("connect/endpoints", json.dumps(connect))
+    return c
+
+
+class _StepCollector:
+    def __init__(self, axis: str, start: float, duration: float, y0: float, target: float, band: float):
+        self.axis, self.start, self.end = axis, start, start + duration
+        self.y0, self.target, self.band = y0, target, band
+        self.t, self.y, self.u = [], [], []
+        self.done = threading.Event()
+        self.metrics = None
+
+    def feed(self, t: float, position: float, command: float) -> None:
+        if t < self.start or self.done.is_set():
+            return
+        if t >= self.end:
+            import numpy as np
+            m = step_metrics(np.asarray(self.t), np.asarray(self.y), self.target - self.y0,
+                             np.asarray(self.u), self.band, y0=self.y0) if len(self.t) >= 2 else None
+            self.metrics = m.as_dict() if m else None
+            self.done.set()
+            return
+        self.t.append(t)
+        self.y.append(position)
+        self.u.append(command)
+
+
+class TelemetryService:
+    def __init__(self, cfg: HilConfig, names: dict, conn):
+        self.cfg = cfg
+        self.conn = conn
+        self.axes = list(cfg.turret.axes)
+        self.kinds = []
+        from ..control.build import build_axis_controller
+        for a in self.axes:
+            kind = build_axis_controller(cfg.turret.axes[a], 1.0 / cfg.loop.rate_hz).command_kind
+            self.kinds.append(kind)
+        self.state_ring = Ring(state_struct(len(self.axes)), cfg.telemetry.ring_records, names["state"], create=False)
+        self.frame_ring = (Ring(FRAME_RECORD, cfg.telemetry.frame_ring_records, names["frames"], create=False)
+                           if names.get("frames") else None)
+        self.name = cfg.zenoh.name or cfg.turret.name
+        self.prefix = f"turret/{self.name}"
+        self.stop = threading.Event()
+        self._send_lock = threading.Lock()
+        self._pending: dict[int, list] = {}
+        self._ids = itertools.count(1)
+        self._collectors: list[_StepCollector] = []
+        self._lock = threading.Lock()
+        self.recorder = (Recorder(cfg.recording.directory, self.name, msgspec.to_builtins(cfg),
+                                  cfg.recording.flush_interval_s, cfg.recording.max_file_bytes,
+                                  cfg.recording.max_file_s, cfg.recording.max_directory_bytes)
+                         if cfg.recording.enabled else None)
+        self.session = None
+        self._t0_wall = time.time()
+
+    # -- Zenoh ---------------------------------------------------------------------------
+    def open_zenoh(self) -> None:
+        import zenoh
+        z = self.cfg.zenoh
+        self.session = zenoh.open(zenoh_config(z.listen, z.connect))
+        s = self.session
+        drop = zenoh.CongestionControl.DROP
+        self.pub_state = {a: s.declare_publisher(f"{self.prefix}/{a}/state", congestion_control=drop)
+                          for a in self.axes}
+        self.pub_timing = s.declare_publisher(f"{self.prefix}/timing", congestion_control=drop)
+        self.pub_events = s.declare_publisher(f"{self.prefix}/events", congestion_control=zenoh.CongestionControl.BLOCK)
+        self.q_cmd = s.declare_queryable(f"{self.prefix}/cmd/*", self._on_query)
+        self.q_schema = s.declare_queryable(f"{self.prefix}/schema/*", self._on_schema)
+        self.token = s.liveliness().declare_token(f"{self.prefix}/alive")
+
+    def _on_schema(self, query) -> None:
+        kind = str(query.key_expr).rsplit("/", 1)[-1]
+        try:
+            body = json.dumps(json_schema(kind)).encode()
+        except KeyError:
+            body = json.dumps(C.refuse(f"no schema {kind!r}")).encode()
+        query.reply(query.key_expr, body)
+
+    def _on_query(self, query) -> None:
+        verb = str(query.key_expr).rsplit("/", 1)[-1]
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            cmd = C.parse(verb, payload)
+        except ValueError as err:
+            self._answer(query, verb, payload, C.refuse(str(err)))
+            return
+        if verb == "step":
+            threading.Thread(target=self._run_step, args=(query, cmd, payload), daemon=True).start()
+            return
+        self._answer(query, verb, payload, self.request(cmd))
+
+    def _answer(self, query, verb: str, payload: bytes, reply: dict) -> None:
+        try:
+            request = json.loads(payload) if payload.strip() else {}
+        except ValueError:
+            request = {"raw": payload[:200].decode("utf-8", "replace")}
+        self._record("/turret/commands", CommandLog(t_s=time.time() - self._t0_wall, verb=verb,
+                                                    request=request if isinstance(request, dict) else {"value": request},
+                                                    reply=reply))
+        query.reply(query.key_expr, json.dumps(reply, default=float).encode())
+
+    def request(self, cmd, timeout: float = 3.0) -> dict:
+        """Send a command to the loop and wait for its reply."""
+        req_id = next(self._ids)
+        slot = [threading.Event(), None]
+        self._pending[req_id] = slot
+        with self._send_lock:
+            try:
+                self.conn.send(("cmd", req_id, cmd))
+            except (BrokenPipeError, OSError):
+                return C.refuse("the control loop is not running")
+        if not slot[0].wait(timeout):
+            self._pending.pop(req_id, None)
+            return C.refuse(f"the control loop did not answer within {timeout:g} s")
+        return slot[1]
+
+    def _run_step(self, query, cmd, payload: bytes) -> None:
+        reply = self.request(cmd)
+        if reply.get("ok"):
+            col = _StepCollector(cmd.axis, reply["t_start_s"], cmd.duration_s, reply["from_rad"], reply["to_rad"],
+                                 cmd.settling_band)
+            with self._lock:
+                self._collectors.append(col)
+            if col.done.wait(cmd.duration_s + 10.0) and col.metrics is not None:
+                reply = {"ok": True, "axis": cmd.axis, "amplitude_rad": reply["to_rad"] - reply["from_rad"],
+                         **col.metrics}
+            else:
+                reply = C.refuse("the step's telemetry did not arrive (loop stopped or ring dropping)")
+            with self._lock:
+                if col in self._collectors:
+                    self._collectors.remove(col)
+        self._answer(query, "step", payload, reply)
+
+    # -- the pipe from the loop ----------------------------------------------------------
+    def _pipe_reader(self) -> None:
+        while not self.stop.is_set():
+            try:
+                msg = self.conn.recv()
+            except (EOFError, OSError):
+                self.stop.set()  # the daemon is gone: close the recording and leave
+                return
+            kind = msg[0]
+            if kind == "reply":
+                slot = self._pending.pop(msg[1], None)
+                if slot is not None:
+                    slot[1] = msg[2]
+                    slot[0].set()
+            elif kind == "event":
+                ev = Event(**msg[1])
+                self._record("/turret/events", ev)
+                if self.session is not None:
+                    self.pub_events.put(msgspec.json.encode(ev))
+            elif kind == "stop":
+                self.stop.set()
+                return
+
+    def _record(self, topic: str, message) -> None:
+        if self.recorder is not None:
+            with self._lock:
+                self.recorder.write(topic, message, time.time_ns())
+
+    # -- main ----------------------------------------------------------------------------
+    def run(self) -> None:
+        threading.Thread(target=self._pipe_reader, name="telemetry-pipe", daemon=True).start()
+        if self.cfg.zenoh.enabled:
+            self.open_zenoh()
+        enc = msgspec.json.Encoder()
+        next_summary = time.monotonic() + 0.1
+        window = []
+        last_dropped = 0
+        try:
+            while not self.stop.is_set():
+                records = self.state_ring.drain(4096)
+                now_ns = time.time_ns()
+                with self._lock:
+                    collectors = list(self._collectors)
+                for rec in records:
+                    timing, states = unflatten(rec, self.axes, self.kinds)
+                    window.append(timing)
+                    for st in states:
+                        data = enc.encode(st)
+                        if self.session is not None:
+                            self.pub_state[st.axis].put(data)
+                        for col in collectors:
+                            if col.axis == st.axis:
+                                col.feed(st.t_s, st.position_rad, st.command)
+                    if self.recorder is not None:
+                        with self._lock:
+                            for st in states:
+                                self.recorder.write(f"/turret/{st.axis}/state", st, now_ns)
+                            self.recorder.write("/turret/loop", timing, now_ns)
+                if self.frame_ring is not None:
+                    for t, direction, fid, n, data in self.frame_ring.drain(8192):
+                        if self.recorder is not None:
+                            with self._lock:
+                                self.recorder.write("/turret/can", RawFrame(
+                                    t_s=t, direction="tx" if direction else "rx", id=fid, data_hex=data[:n].hex()),
+                                    now_ns)
+                if time.monotonic() >= next_summary:
+                    next_summary += 0.1
+                    dropped = self.state_ring.dropped
+                    if window and self.session is not None:
+                        lat = sorted(w.lateness_us for w in window)
+                        comp = sorted(w.compute_us for w in window)
+                        self.pub_timing.put(enc.encode(TimingSummary(
+                            t_s=window[-1].t_s, cycles=len(window), lateness_p50_us=lat[len(lat) // 2],
+                            lateness_max_us=lat[-1], compute_p50_us=comp[len(comp) // 2], compute_max_us=comp[-1],
+                            missed_cycles=window[-1].missed_cycles, ring_dropped=dropped,
+                            frames_dropped=self.frame_ring.dropped if self.frame_ring else 0)))
+                    if dropped != last_dropped:
+                        last_dropped = dropped
+                    window = []
+                if self.recorder is not None:
+                    with self._lock:
+                        self.recorder.tick()
+                if not records:
+                    time.sleep(0.002)
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            with self._lock:
+                self.recorder.close()
+        if self.session is not None:
+            try:
+                self.token.undeclare()
+            except Exception:
+                pass
+            self.session.close()
+            self.session = None
+        self.state_ring.close()
+        if self.frame_ring is not None:
+            self.frame_ring.close()
+
+
+def main(cfg_builtins: dict, names: dict, conn) -> None:
+    """Entry of the telemetry process (``multiprocessing`` spawn target)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the daemon decides when we stop
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    cfg = msgspec.convert(cfg_builtins, HilConfig)
+    TelemetryService(cfg, names, conn).run()
