@@ -148,11 +148,20 @@ def test_a_stale_encoder_latches_a_fault_and_the_output_goes_off(geared):
     sink.sent.clear()
     d.cycle(0.001, 1e-3, 0.05, 0)
     assert d.axes[0].fault is None and d.axes[0].enabled
-    assert d.axes[1].fault.startswith("stale encoder") and not d.axes[1].enabled
+    assert d.axes[0].fault is None
+    for k in range(1, 25):  # el stays silent: stale after 20 cycles (0.02 s at 1 kHz) that ran
+        d.axes[0].devices.encoder.on_frame(0.05 + k * 1e-3, enc.pack((0.0, 0), (1 + k) & 0xFF))
+        d.axes[0].devices.gyro.on_frame(0.05 + k * 1e-3, gyro.pack((0.0, 0), (1 + k) & 0xFF))
+        sink.sent.clear()
+        d.cycle(0.001 + k * 1e-3, 1e-3, 0.05 + k * 1e-3, 0)
+        if d.axes[1].fault:
+            break
+    assert k == 20, k
+    assert d.axes[1].fault.startswith("stale encoder: no new reading for 21 cycles") and not d.axes[1].enabled
     el_cmd = catalogue().for_axis("DRV_CMD", 1)
     (mode, enable, setpoint), _ = el_cmd.unpack(dict(sink.sent)[el_cmd.frame_id])
     assert (mode, enable, setpoint) == (MODE_OFF, 0, 0.0)
-    assert d.faults[0]["axis"] == "el"
+    assert d.faults[0]["axis"] == "el" and d.axes[0].fault is None
 
 
 def test_daemon_without_devices_fails_with_the_silent_ones_named(geared):
@@ -176,3 +185,16 @@ def test_malformed_frames_are_counted_and_dropped(geared):
     d.router(0.0, enc.frame_id, enc.pack((0.6, 0), 6))
     assert h.counter_gaps == 2 and d.router.unknown == 1
     assert d.axes[0].devices.encoder.latest[0] == pytest.approx(0.6)
+
+
+def test_a_freeze_of_the_whole_machine_is_not_a_stale_sensor(geared):
+    cfg = _cfg(geared, stale_after_s=0.02)
+    d = Daemon(cfg, _Sink())
+    for k, ax in enumerate(d.axes):
+        ax.devices.encoder.on_frame(0.0, catalogue().for_axis("ENC_POS", k).pack((0.0, 0), 0))
+        ax.devices.gyro.on_frame(0.0, catalogue().for_axis("GYRO_RATE", k).pack((0.0, 0), 0))
+    d.enable_all()
+    d.cycle(0.0, 1e-3, 0.001, 0)
+    d.cycle(0.1, 0.1, 0.1, 99_000_000)  # the VM stood still for 100 ms: one late cycle
+    assert all(ax.fault is None for ax in d.axes)
+    assert d.result()["axes"]["az"]["max_age_s"]["encoder"] == pytest.approx(0.1)

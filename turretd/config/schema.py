@@ -227,6 +227,9 @@ class SimConfig(_Base, kw_only=True):
                                         "heartbeat or command [s]") = 0.25
     feedback_rate_hz: _f(gt=0, hi=1000, desc="driver feedback frames per second") = 100.0
     heartbeat_rate_hz: _f(gt=0, hi=100, desc="device heartbeats per second") = 10.0
+    priority: Annotated[int, Meta(ge=0, le=99, description=(
+        "SCHED_FIFO priority of the simulator's loop and hub threads (0 = SCHED_OTHER). Real "
+        "devices are not starved by other processes; a simulator at SCHED_OTHER is"))] = 0
 
 
 class LoopConfig(_Base, kw_only=True):
@@ -244,9 +247,10 @@ class LoopConfig(_Base, kw_only=True):
     cpu_affinity: list[Annotated[int, Meta(ge=0)]] = []
     lock_memory: bool = True
     cpu_dma_latency: bool = True
-    stale_after_s: _f(gt=0, hi=10, desc="a sensor reading older than this is a fault [s]; the "
-                                       "default survives the 20-100 ms hypervisor stalls of "
-                                       "the HIL machines, a PREEMPT_RT turret can use 5 ms") = 0.15
+    stale_after_s: _f(gt=0, hi=10, desc="a sensor with no new reading for this long, counted "
+                                       "in cycles the loop ran (rate_hz·stale_after_s), is a "
+                                       "fault [s]; a freeze of the whole machine does not count. "
+                                       "A PREEMPT_RT turret can use 5 ms") = 0.15
     heartbeat_rate_hz: _f(gt=0, hi=100, desc="host heartbeats per second") = 10.0
     startup_timeout_s: _f(gt=0, hi=60, desc="wait this long for every device at start [s]") = 5.0
     lockstep_timeout_s: _f(gt=0, hi=60, desc="lock-step: wait this long for a tick's readings [s]") = 2.0

@@ -1,7 +1,8 @@
 """The control loop of the daemon: per cycle read → update → write, on deadlines or in lock-step.
 
-* **read**: the latest encoder and gyro values of every axis, with their age. A reading
-  older than ``loop.stale_after_s`` latches ``stale_encoder``/``stale_gyro``, and driver
+* **read**: the latest encoder and gyro values of every axis, with their age. No new
+  reading for ``loop.stale_after_s`` worth of cycles that the loop actually ran latches
+  ``stale_encoder``/``stale_gyro`` (a freeze of the whole machine is not counted), and driver
   feedback with fault bits latches ``driver_fault``. Either switches that axis's output
   off (:mod:`turretd.daemon.lifecycle`).
 * **update**: each enabled axis's reference generator (moves, jogs, stops under rate and
@@ -154,6 +155,10 @@ class Daemon:
         self._stage_arrays = (st["read"], st["control"], st["encode"], st["send"], st["total"])
         self._last_lateness_ns = 0
         self._last_compute_ns = 0
+        self.max_age_s = [0.0] * (2 * len(self.axes))  # worst encoder, gyro age seen per axis
+        self._seen = [None] * (2 * len(self.axes))     # timestamp of the last reading used
+        self._quiet = [0] * (2 * len(self.axes))       # cycles since a new reading
+        self._stale_cycles = max(1, int(round(cfg.loop.stale_after_s * cfg.loop.rate_hz)))
 
     # -- start-up ------------------------------------------------------------------------
     def start(self) -> None:
@@ -246,19 +251,32 @@ class Daemon:
         t0 = pc()
         self.t_now = t_profile
         plan = self._plan_cache
-        stale = self.cfg.loop.stale_after_s
         reads = []
-        for entry in plan:
+        ages = self.max_age_s
+        seen, quiet = self._seen, self._quiet
+        limit = self._stale_cycles
+        for k, entry in enumerate(plan):
             ax = entry[0]
             enc, gyro = entry[1].latest, entry[2].latest
             if enc is None or gyro is None:
                 self._latch(ax, "no_readings", "no sensor readings", now)
                 reads.append((0.0, 0.0))
                 continue
-            if now - enc[1] > stale:
-                self._latch(ax, "stale_encoder", f"stale encoder: {1e3 * (now - enc[1]):.1f} ms old", now)
-            elif now - gyro[1] > stale:
-                self._latch(ax, "stale_gyro", f"stale gyro: {1e3 * (now - gyro[1]):.1f} ms old", now)
+            # Staleness counts the cycles this loop ran without a new reading, so a freeze of
+            # the whole machine (the loop stalls too, and skips its missed cycles) is not a
+            # sensor fault; a silent sensor or a stalled data path is, after ``limit`` cycles.
+            for j, (reading, name) in ((2 * k, (enc, "encoder")), (2 * k + 1, (gyro, "gyro"))):
+                if reading[1] != seen[j]:
+                    seen[j] = reading[1]
+                    quiet[j] = 0
+                else:
+                    quiet[j] += 1
+                age = now - reading[1]
+                if age > ages[j]:
+                    ages[j] = age
+                if quiet[j] > limit:
+                    self._latch(ax, f"stale_{name}", f"stale {name}: no new reading for {quiet[j]} cycles "
+                                                     f"({1e3 * age:.1f} ms)", now)
             fb = entry[10].latest
             if fb is not None and fb[3] and ax.lifecycle.state == ENABLED:
                 self._latch(ax, "driver_fault", f"driver reports fault bits {fb[3]:#04x}", now)
@@ -556,7 +574,8 @@ class Daemon:
         for ax in self.axes:
             s = {k: np.frombuffer(v, dtype=float)[:n] for k, v in tr.signals[ax.name].items()}
             moves = self.profile.moves[ax.name]
-            axis_out = {"fault": ax.fault, "links": {
+            axis_out = {"fault": ax.fault, "max_age_s": {"encoder": self.max_age_s[2 * ax.index],
+                                                         "gyro": self.max_age_s[2 * ax.index + 1]}, "links": {
                 "encoder": ax.devices.encoder.health.as_dict(), "gyro": ax.devices.gyro.health.as_dict(),
                 "feedback": ax.devices.feedback.health.as_dict()}, "commands_refused": ax.devices.command.refused}
             if moves:

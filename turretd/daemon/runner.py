@@ -11,6 +11,7 @@ import time
 from drivers.transports.factory import open_bus
 from turretd.config.schema import HilConfig
 
+from ..errors import TurretdError
 from . import realtime
 from .loop import Daemon
 
@@ -43,6 +44,12 @@ def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
         if link in endpoints:
             links[(axis_index[axis], device)] = endpoints[link]
     sim = SimulatedTurret(cfg.turret, cfg.sim, transport, lockstep, links=links)
+    if cfg.sim.priority > 0:
+        import os
+        try:  # threads started from here on (hub, transport) inherit it
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(cfg.sim.priority))
+        except OSError as err:
+            ready(f"turretd sim: SCHED_FIFO {cfg.sim.priority} refused ({err.strerror}); running SCHED_OTHER")
     try:
         if hub is not None:
             hub.start()
@@ -80,6 +87,15 @@ def start_telemetry(cfg: HilConfig, n_axes: int):
                        name="turretd-telemetry")
     proc.start()
     theirs.close()
+    if not ours.poll(60):
+        proc.terminate()
+        port.close()
+        raise TurretdError("the telemetry process did not start within 60 s")
+    msg = ours.recv()
+    if msg[0] != "ready":
+        proc.join(5)
+        port.close()
+        raise TurretdError(f"the telemetry process failed: {msg[1] if len(msg) > 1 else msg}")
     return port, proc
 
 

@@ -43,7 +43,8 @@ def schema_for(topic: str) -> str:
 class Recorder:
     def __init__(self, directory: str | Path, prefix: str, config: dict, flush_interval_s: float = 1.0,
                  max_file_bytes: int = 256 << 20, max_file_s: float = 3600.0,
-                 max_directory_bytes: int = 4 << 30, clock=time.time):
+                 max_directory_bytes: int = 4 << 30, clock=time.time, opener=open):
+        """``opener(path, mode)`` opens each file (injectable: tests give it a full disk)."""
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.prefix = prefix
@@ -53,6 +54,7 @@ class Recorder:
         self.max_file_s = max_file_s
         self.max_directory_bytes = max_directory_bytes
         self.clock = clock
+        self._opener = opener
         self.files: list[Path] = []
         self.messages = 0
         self.errors = 0
@@ -65,7 +67,7 @@ class Recorder:
         stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime(self.clock()))
         self._seq += 1
         self.path = self.dir / f"{self.prefix}-{stamp}-{self._seq:03d}.mcap"
-        self._stream = open(self.path, "wb")
+        self._stream = self._opener(self.path, "wb")
         self._writer = Writer(self._stream, chunk_size=1 << 20, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="turretd")
         self._schemas: dict[str, int] = {}

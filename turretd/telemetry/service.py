@@ -205,9 +205,15 @@ class TelemetryService:
 
     # -- main ----------------------------------------------------------------------------
     def run(self) -> None:
+        try:
+            if self.cfg.zenoh.enabled:
+                self.open_zenoh()
+        except Exception as err:
+            self.conn.send(("failed", f"Zenoh: {str(err).split(' at /')[0]}"))
+            self.close()
+            return
+        self.conn.send(("ready",))  # the daemon reports READY to systemd only after this
         threading.Thread(target=self._pipe_reader, name="telemetry-pipe", daemon=True).start()
-        if self.cfg.zenoh.enabled:
-            self.open_zenoh()
         enc = msgspec.json.Encoder()
         next_summary = time.monotonic() + 0.1
         window = []

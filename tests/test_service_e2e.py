@@ -1,0 +1,147 @@
+"""End to end over loopback: simulator + daemon as a service, driven through the CLI, seen in
+telemetry and in the MCAP file; systemd notify against a fake socket; SIGTERM; SIGKILL and
+recovery. Bounded in time; every process is stopped by the test."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from turretd.config.load import config_dir
+from turretd.hil_demo import _await_ready, _stop, free_port
+
+CLI = [sys.executable, "-m", "turretd.cli.main"]
+
+
+def cli(*args, timeout=60):
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture()
+def bench(tmp_path):
+    text = (config_dir() / "hil.toml").read_text()
+    text = text.replace('turret = "geared-50kg"', f'turret = "{config_dir() / "turrets" / "geared-50kg.toml"}"')
+    cfg = tmp_path / "hil.toml"
+    cfg.write_text(text)
+    port, zport = free_port(), free_port()
+    sim = subprocess.Popen([*CLI, "sim", "--config", str(cfg), "--port", str(port), "--realtime"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _await_ready(sim, 60)
+    notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    notify.bind(str(tmp_path / "notify"))
+    notify.settimeout(0.2)
+    messages = []
+    stop = threading.Event()
+
+    def collect():
+        while not stop.is_set():
+            try:
+                messages.append(notify.recv(4096).decode())
+            except socket.timeout:
+                pass
+
+    th = threading.Thread(target=collect, daemon=True)
+    th.start()
+    env = dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify"), WATCHDOG_USEC="1000000")
+
+    def start_daemon():
+        return subprocess.Popen([*CLI, "run", "--config", str(cfg), "--port", str(port), "--no-profile",
+                                 "--zenoh-listen", f"tcp/127.0.0.1:{zport}", "--record-dir", str(tmp_path / "rec")],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                                start_new_session=True)
+
+    def wait_for(prefix, timeout=60):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if any(m.startswith(prefix) for m in messages):
+                return True
+            time.sleep(0.05)
+        return False
+
+    yield {"cfg": cfg, "ep": f"tcp/127.0.0.1:{zport}", "messages": messages, "start": start_daemon,
+           "wait_for": wait_for, "tmp": tmp_path, "sim": sim}
+    stop.set()
+    th.join(2)
+    notify.close()
+    _stop(sim)
+
+
+def test_move_through_the_cli_is_seen_in_telemetry_and_in_the_recording(bench):
+    import zenoh
+
+    from turretd.telemetry.service import zenoh_config
+    daemon = bench["start"]()
+    try:
+        assert bench["wait_for"]("READY=1"), daemon.stderr.read() if daemon.poll() is not None else "no READY"
+        ep = bench["ep"]
+        states = []
+        with zenoh.open(zenoh_config([], [ep], mode="client")) as z:
+            sub = z.declare_subscriber("turret/geared-50kg/az/state", lambda s: states.append(json.loads(s.payload.to_bytes())))
+            st = json.loads(cli("status", "--endpoint", ep, "--json").stdout)
+            assert st["ok"] and st["axes"]["az"]["state"] == "idle" and st["axes"]["el"]["state"] == "idle"
+            assert cli("enable", "--axis", "az", "--endpoint", ep).returncode == 0
+            r = cli("move", "--axis", "az", "5deg", "--wait", "--endpoint", ep, "--json")
+            assert r.returncode == 0, r.stdout + r.stderr
+            moved = json.loads(r.stdout)
+            assert moved["ok"] and abs(moved["position_rad"] - 0.0872665) < 1.5e-3
+            refused = cli("move", "--axis", "el", "200deg", "--endpoint", ep)
+            assert refused.returncode == 1 and "move is not allowed while the axis is idle" in refused.stderr
+            cli("enable", "--axis", "el", "--endpoint", ep)
+            beyond = cli("move", "--axis", "el", "200deg", "--endpoint", ep)
+            assert beyond.returncode == 1 and "above the el limit 1.5 rad" in beyond.stderr
+            time.sleep(0.5)
+            sub.undeclare()
+        assert len(states) > 500                                   # full-rate state on Zenoh
+        assert max(s["position_rad"] for s in states) > 0.08       # the move, seen in telemetry
+        assert {s["state"] for s in states} >= {"enabled"}
+        t0 = time.monotonic()
+        daemon.send_signal(signal.SIGTERM)
+        assert daemon.wait(timeout=20) == 0
+        took = time.monotonic() - t0
+        assert bench["wait_for"]("STOPPING=1", 5)
+        assert any(m == "WATCHDOG=1" for m in bench["messages"])
+    finally:
+        if daemon.poll() is None:
+            os.killpg(daemon.pid, signal.SIGKILL)
+    files = sorted((bench["tmp"] / "rec").glob("*.mcap"))
+    assert len(files) == 1
+    info = json.loads(cli("log", "info", str(files[0]), "--json").stdout)
+    chans = {c["topic"]: c for c in info["channels"]}
+    assert chans["/turret/az/state"]["messages"] > 1000
+    assert chans["/turret/az/state"]["schema_encoding"] == "jsonschema"
+    assert {"/turret/el/state", "/turret/loop", "/turret/events", "/turret/commands", "/turret/can",
+            "/turret/config"} <= set(chans)
+    export = cli("log", "export", str(files[0]), "--topic", "/turret/commands")
+    assert '"verb"' not in export.stdout.splitlines()[0] and "move" in export.stdout
+    print(f"SIGTERM to exit: {took:.2f} s")
+
+
+def test_sigkill_during_recording_then_recover_and_the_driver_watchdog_cuts_the_motor(bench):
+    daemon = bench["start"]()
+    assert bench["wait_for"]("READY=1"), "no READY"
+    ready_at = time.monotonic()
+    ep = bench["ep"]
+    assert cli("enable", "--axis", "az", "--endpoint", ep).returncode == 0
+    assert cli("rate", "--axis", "az", "2deg", "--endpoint", ep).returncode == 0
+    time.sleep(3.0)
+    ran_s = time.monotonic() - ready_at
+    os.killpg(daemon.pid, signal.SIGKILL)  # the daemon and its telemetry process
+    daemon.wait(10)
+    time.sleep(0.6)  # past the driver's 250 ms host-heartbeat timeout
+    files = sorted((bench["tmp"] / "rec").glob("*.mcap"))
+    assert len(files) == 1
+    out = bench["tmp"] / "recovered.mcap"
+    r = cli("log", "recover", str(files[0]), "-o", str(out))
+    assert r.returncode == 0 and "recovered" in r.stdout
+    info = json.loads(cli("log", "info", str(out), "--json").stdout)
+    states = {c["topic"]: c for c in info["channels"]}["/turret/az/state"]["messages"]
+    # 1 kHz state: the recovered file holds all but (about) the last flush interval of 1 s.
+    assert states >= (ran_s - 1.0 - 0.5) * 1000 * 0.8, (states, ran_s)
+    sim_line = _stop(bench["sim"])
+    assert "watchdog trips [1, 0]" in sim_line  # az was driven when the host died; el was not

@@ -1,0 +1,129 @@
+"""The hand-off ring, the MCAP recorder (flush, rotation, cap, full disk, recovery)."""
+
+import multiprocessing as mp
+import shutil
+
+import pytest
+
+from turretd.telemetry.records import AxisState, json_schema, state_struct
+from turretd.telemetry.recording import Recorder, info, iter_messages, recover
+from turretd.telemetry.ring import Ring
+
+
+def _reader(name, n_axes, capacity, q):
+    r = Ring(state_struct(n_axes), capacity, name=name, create=False)
+    got = []
+    while len(got) < 100:
+        got += [rec[0] for rec in r.drain()]
+    q.put(got)
+    r.close()
+
+
+def test_ring_crosses_processes_in_order():
+    ring = Ring(state_struct(2), 256)
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    p = ctx.Process(target=_reader, args=(ring.name, 2, 256, q))
+    p.start()
+    for k in range(100):
+        while not ring.push(*([float(k)] * 29)):
+            pass
+    assert q.get(timeout=30) == [float(k) for k in range(100)]
+    p.join(10)
+    ring.close()
+
+
+def test_a_full_ring_drops_and_counts_and_never_blocks():
+    ring = Ring(state_struct(1), 8)
+    results = [ring.push(*([1.0] * 17)) for _ in range(20)]
+    assert results.count(True) == 8 and ring.dropped == 12
+    assert len(ring.drain()) == 8 and ring.push(*([2.0] * 17))
+    ring.close()
+
+
+def _state(k):
+    return AxisState(t_s=k * 1e-3, axis="az", state="enabled", mode="hold", reference_rad=0.1,
+                     reference_rate_rad_s=0.0, position_rad=0.1, rate_rad_s=0.0, error_rad=0.0,
+                     prediction_rad=0.0, kp=12.0, law_output=0.0, command=0.1, command_kind="current",
+                     current_a=0.1)
+
+
+class Clock:
+    def __init__(self):
+        self.t = 1_800_000_000.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_recorder_flushes_on_time_so_a_kill_loses_at_most_one_interval(tmp_path):
+    clock = Clock()
+    rec = Recorder(tmp_path, "t", {"x": 1}, flush_interval_s=1.0, clock=clock)
+    for k in range(5000):  # 5 s at 1 kHz
+        rec.write("/turret/az/state", _state(k), int(k * 1e6))
+        if k % 100 == 0:
+            clock.t += 0.1
+            rec.tick()
+    shutil.copy(rec.path, tmp_path / "killed.mcap")  # the file as a SIGKILL would leave it
+    n = sum(1 for m in iter_messages(tmp_path / "killed.mcap") if m[0] == "/turret/az/state")
+    assert 5000 - n <= 1000  # at most one flush interval (1 s = 1000 messages) lost
+    out = tmp_path / "fixed.mcap"
+    assert recover(tmp_path / "killed.mcap", out) == n + 1  # + the config message
+    i = info(out)
+    assert {c["topic"] for c in i["channels"]} == {"/turret/az/state", "/turret/config"}
+    assert all(c["schema_encoding"] == "jsonschema" and c["message_encoding"] == "json" for c in i["channels"])
+    rec.close()
+    assert info(rec.path)["messages"] == 5001
+
+
+def test_recorder_rotates_by_size_and_caps_the_directory(tmp_path):
+    clock = Clock()
+    rec = Recorder(tmp_path, "t", {}, flush_interval_s=0.01, max_file_bytes=1 << 16,
+                   max_directory_bytes=1 << 20, clock=clock)
+    for k in range(60000):
+        rec.write("/turret/az/state", _state(k), k)
+        if k % 50 == 0:
+            clock.t += 0.02
+            rec.tick()
+    rec.close()
+    files = sorted(tmp_path.glob("t-*.mcap"))
+    assert len(rec.files) > 3                      # it rotated
+    assert sum(f.stat().st_size for f in files) <= (1 << 20) + (1 << 17)  # cap (+ the file being written)
+    assert len(files) < len(rec.files)             # the oldest were deleted
+    assert all(info(f)["channels"][0]["messages"] > 0 for f in files)
+
+
+def test_a_full_disk_stops_the_recording_and_counts_it(tmp_path):
+    class FillsUp:
+        """A file on a disk with 64 KiB free."""
+
+        def __init__(self, path, mode):
+            self.f = open(path, mode)
+            self.left = 1 << 16
+
+        def write(self, data):
+            if len(data) > self.left:
+                raise OSError(28, "No space left on device")
+            self.left -= len(data)
+            return self.f.write(data)
+
+        def __getattr__(self, name):
+            return getattr(self.f, name)
+
+    clock = Clock()
+    rec = Recorder(tmp_path, "t", {}, flush_interval_s=0.1, clock=clock, opener=FillsUp)
+    for k in range(20000):
+        rec.write("/turret/az/state", _state(k), k)
+        if k % 100 == 0:
+            clock.t += 0.1
+            rec.tick()
+    assert rec.errors >= 1 and rec.last_error == "No space left on device"
+    assert rec.messages < 20000  # recording stopped …
+    rec.close()                  # … and closing does not raise
+    assert info(rec.path)["messages"] > 0  # what was written before the disk filled is readable
+
+
+def test_every_schema_is_json_schema():
+    for kind in ("axis_state", "loop_timing", "event", "command", "raw_frame", "config", "timing_summary"):
+        s = json_schema(kind)
+        assert "$defs" in s or "properties" in s
