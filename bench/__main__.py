@@ -60,6 +60,9 @@ def table(r: dict) -> str:
         lines.append(f"{r['loops'][0]['rate_hz']:>5.0f}Hz {'+telemetry':<10}{_f(la['p50']):>9}{_f(la['p99']):>9}"
                      f"{_f(la['p999']):>9}{_f(la['max']):>9}{tel['missed_cycles']:>8}"
                      f"{_f(tel['p99_ratio_to_telemetry_off'], 2):>11}  (ratio: to telemetry off)")
+        ring = tel.get("ring") or {}
+        lines.append(f"{'':>7} telemetry: {ring.get('state_records', 0)} state records, {ring.get('state_dropped', 0)} "
+                     f"dropped; {ring.get('frames', 0)} CAN frames, {ring.get('frames_dropped', 0)} dropped")
     lines.append("")
     lines.append("compute per cycle, both axes [µs]  p50 / p99")
     for c in r["loops"]:

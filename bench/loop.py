@@ -55,8 +55,11 @@ def cyclictest(rate_hz: float, duration_s: float) -> dict | None:
     return res
 
 
-def _config(tmp: Path, rate_hz: float, duration_s: float) -> Path:
+def _config(tmp: Path, rate_hz: float, duration_s: float, helper_priority: int | None = None) -> Path:
     text = (config_dir() / "hil.toml").read_text()
+    if helper_priority is not None:
+        import re
+        text = re.sub(r"^helper_priority = \d+", f"helper_priority = {helper_priority}", text, flags=re.M)
     text = text.replace('turret = "geared-50kg"', f'turret = "{config_dir() / "turrets" / "geared-50kg.toml"}"')
     text = text.replace("rate_hz = 1000.0", f"rate_hz = {rate_hz}")
     text = text.replace("duration_s = 5.0", f"duration_s = {duration_s}")
@@ -77,13 +80,14 @@ def _daemon(cfg: Path, port: int, tmp: Path, duration_s: float, telemetry: bool)
     return json.loads(res_path.read_text())
 
 
-def loop_case(rate_hz: float, duration_s: float, telemetry_too: bool = False) -> dict:
+def loop_case(rate_hz: float, duration_s: float, telemetry_too: bool = False,
+              helper_priority: int | None = None) -> dict:
     """cyclictest, then the daemon with telemetry off (and, if asked, on), all under one
     simulator. With telemetry on the state of both axes goes out every cycle on Zenoh and
     into an MCAP file with every CAN frame."""
     with tempfile.TemporaryDirectory(prefix="turretd-bench-") as d:
         tmp = Path(d)
-        cfg = _config(tmp, rate_hz, duration_s)
+        cfg = _config(tmp, rate_hz, duration_s, helper_priority)
         port = free_port()
         sim = subprocess.Popen([sys.executable, "-m", "turretd.cli.main", "sim", "--config", str(cfg),
                                 "--port", str(port), "--realtime"],
@@ -105,5 +109,6 @@ def loop_case(rate_hz: float, duration_s: float, telemetry_too: bool = False) ->
     if on is not None:
         out["telemetry_on"] = {"lateness_us": on["loop"]["lateness_us"], "missed_cycles": on["loop"]["missed_cycles"],
                                "compute_us": on["compute_us"], "cycles": on["cycles"],
+                               "ring": on["telemetry"],
                                "p99_ratio_to_telemetry_off": on["loop"]["lateness_us"]["p99"] / r["loop"]["lateness_us"]["p99"]}
     return out

@@ -150,7 +150,12 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
         transport.close()
         for t in extra.values():
             t.close()
+        telemetry = None
         if port is not None:
+            telemetry = {"state_records": port.state_ring.written, "state_dropped": port.state_ring.dropped,
+                         "frames": port.frame_ring.written if port.frame_ring else 0,
+                         "frames_dropped": port.frame_ring.dropped if port.frame_ring else 0,
+                         "pipe_errors": port.pipe_errors}
             port.close()
             proc.join(timeout=5)
             if proc.is_alive():
@@ -160,6 +165,7 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
     result["mode"] = "lockstep" if lockstep else "realtime"
     result["wall_s"] = wall
     result["realtime"] = rt.as_dict() if rt else None
+    result["telemetry"] = telemetry
     return result
 
 
