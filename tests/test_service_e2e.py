@@ -95,6 +95,20 @@ def test_move_through_the_cli_is_seen_in_telemetry_and_in_the_recording(bench):
             cli("enable", "--axis", "el", "--endpoint", ep)
             beyond = cli("move", "--axis", "el", "200deg", "--endpoint", ep)
             assert beyond.returncode == 1 and "above the el limit 1.5 rad" in beyond.stderr
+            step = cli("step", "--axis", "az", "--amplitude", "1deg", "--duration", "2s", "--endpoint", ep,
+                       "--json", "--plot", str(bench["tmp"] / "live.png"))
+            assert step.returncode == 0, step.stderr
+            sm = json.loads(step.stdout)
+            assert sm["ok"] and {"overshoot_pct", "settling_time_s", "rise_time_s", "iae"} <= set(sm)
+            assert abs(sm["amplitude_rad"] - 0.0174533) < 1e-6 and "trace" not in sm
+            assert (bench["tmp"] / "live.png").stat().st_size > 1000
+            table = cli("step", "--axis", "az", "--amplitude", "-1deg", "--duration", "1s", "--endpoint", ep)
+            assert "overshoot" in table.stdout and "stepping az" in table.stderr  # progress on stderr
+            watch = cli("watch", "--count", "2", "--json", "--endpoint", ep)
+            frames = [json.loads(line) for line in watch.stdout.splitlines()]
+            assert len(frames) == 2 and set(frames[-1]["axes"]) == {"az", "el"}
+            cfgr = json.loads(cli("config", "--json", "--endpoint", ep).stdout)
+            assert cfgr["ok"] and cfgr["config"]["loop"]["rate_hz"] == 1000.0
             time.sleep(0.5)
             sub.undeclare()
         assert len(states) > 500                                   # full-rate state on Zenoh
@@ -118,7 +132,12 @@ def test_move_through_the_cli_is_seen_in_telemetry_and_in_the_recording(bench):
     assert {"/turret/el/state", "/turret/loop", "/turret/events", "/turret/commands", "/turret/can",
             "/turret/config"} <= set(chans)
     export = cli("log", "export", str(files[0]), "--topic", "/turret/commands")
-    assert '"verb"' not in export.stdout.splitlines()[0] and "move" in export.stdout
+    assert export.stdout.splitlines()[0].startswith("t_s,verb,request,reply") and "move" in export.stdout
+    report = json.loads(cli("log", "step-report", str(files[0]), "--axis", "az", "--json").stdout)
+    assert len(report["steps"]) == 2
+    assert report["steps"][0]["amplitude_rad"] == pytest.approx(sm["amplitude_rad"], abs=1e-9)
+    assert report["steps"][0]["overshoot_pct"] == pytest.approx(sm["overshoot_pct"], abs=0.5)
+    assert cli("log", "plot", str(files[0]), "--axis", "az", "-o", str(bench["tmp"] / "p.png")).returncode == 0
     print(f"SIGTERM to exit: {took:.2f} s")
 
 

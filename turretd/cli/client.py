@@ -216,7 +216,61 @@ def watch_cmd(c, as_json, count, interval):
             s.undeclare()
 
 
-COMMANDS = [status_cmd, enable_cmd, disable_cmd, stop_cmd, move_cmd, rate_cmd, gains_cmd, faults_cmd, watch_cmd]
+def _with_progress(call, what: str, expected_s: float, show: bool):
+    """Run ``call`` while showing the elapsed time on stderr (long operations)."""
+    import threading
+    box: dict = {}
+
+    def run():
+        try:
+            box["r"] = call()
+        except BaseException as err:  # re-raised below, in the caller's thread
+            box["e"] = err
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    t0 = time.monotonic()
+    while th.is_alive():
+        th.join(0.25)
+        if show:
+            click.echo(f"\r{what}: {time.monotonic() - t0:4.1f} / {expected_s:g} s", nl=False, err=True)
+    if show:
+        click.echo("", err=True)
+    if "e" in box:
+        raise box["e"]
+    return box["r"]
+
+
+def _plot_live_step(r: dict, axis: str, path: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    tr = r["trace"]
+    t = [x - tr["t_s"][0] for x in tr["t_s"]]
+    fig, ax = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
+    ax[0].plot(t, tr["position_rad"], label="position")
+    ax[0].plot([t[0], t[-1]], [r["to_rad"]] * 2, "--", label="reference")
+    ax[1].plot(t, tr["command"], lw=0.8)
+    ax[0].set_ylabel("angle [rad]")
+    ax[1].set_ylabel("command")
+    ax[1].set_xlabel("time from the step [s]")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+    ax[0].legend()
+    fig.suptitle(f"live step on {axis}: overshoot {fmt(r.get('overshoot_pct'))} %, "
+                 f"settling {fmt(r.get('settling_time_s'))} s")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+@_command("config", "Print the daemon's effective configuration.")
+def config_cmd(c, as_json):
+    r = c.request("config")
+    _emit(r, as_json, json.dumps(r.get("config"), indent=2, default=float) if r.get("ok") else None)
+
+
+COMMANDS = [config_cmd, status_cmd, enable_cmd, disable_cmd, stop_cmd, move_cmd, rate_cmd, gains_cmd, faults_cmd, watch_cmd]
 
 
 def live_step(endpoints, name, axis, amplitude, duration, settling_band, as_json, plot):
@@ -225,14 +279,17 @@ def live_step(endpoints, name, axis, amplitude, duration, settling_band, as_json
         with _client(endpoints, name) as c:
             if axis is None:
                 raise TurretdError("--axis is needed for a step on the live daemon")
-            if not as_json:
-                click.echo(f"stepping {axis} by {amplitude:g} rad for {duration:g} s …", err=True)
-            r = c.request("step", {"axis": axis, "amplitude_rad": amplitude, "duration_s": duration,
-                                   "settling_band": settling_band}, timeout=duration + 15.0)
+            r = _with_progress(lambda: c.request("step", {"axis": axis, "amplitude_rad": amplitude,
+                                                          "duration_s": duration, "settling_band": settling_band,
+                                                          "trace": bool(plot)}, timeout=duration + 15.0),
+                               f"stepping {axis} by {amplitude:g} rad for {duration:g} s", duration, not as_json)
     except TurretdError as err:
         click.echo(f"turretd: error: {err}", err=True)
         sys.exit(2)
+    if plot and r.get("ok"):
+        _plot_live_step(r, axis, plot)
     if as_json or not r.get("ok"):
+        r.pop("trace", None)
         _emit(r, as_json)
         return
     from ..report import ROWS

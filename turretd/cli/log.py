@@ -127,20 +127,16 @@ def step_report_cmd(file, axis, as_json):
     t = np.array([r["t_s"] for r in rows])
     y = np.array([r["position_rad"] for r in rows])
     u = np.array([r["command"] for r in rows])
-    ref = np.array([r["reference_rad"] for r in rows])
-    # A step shows in the record as a jump of the reference while the axis is in step mode.
-    modes = [r["mode"] for r in rows]
-    starts = [k for k in range(1, len(rows)) if modes[k] == "step" and modes[k - 1] != "step"]
     reports = []
-    for k, start in enumerate(starts):
-        end = next((j for j in range(start, len(rows)) if modes[j] != "step"), len(rows))
-        req = steps[k]["request"] if k < len(steps) else {}
-        band = req.get("settling_band", 0.02)
-        duration = req.get("duration_s")
-        sel = slice(start, end if duration is None else min(end, start + int(np.searchsorted(t[start:], t[start] + duration))))
-        y0 = float(ref[start - 1])
-        m = step_metrics(t[sel], y[sel], float(ref[start]) - y0, u[sel], band, y0=y0)
-        reports.append({"t_start_s": float(t[start]), "amplitude_rad": float(ref[start]) - y0, **m.as_dict()})
+    for c in steps:  # each recorded step command says where its window starts and how long it is
+        rep, req = c["reply"], c["request"]
+        start, duration = rep["t_start_s"], rep.get("duration_s", req.get("duration_s", 5.0))
+        sel = (t >= start) & (t < start + duration)
+        if sel.sum() < 2:
+            continue
+        m = step_metrics(t[sel], y[sel], rep["to_rad"] - rep["from_rad"], u[sel],
+                         req.get("settling_band", 0.02), y0=rep["from_rad"])
+        reports.append({"t_start_s": start, "amplitude_rad": rep["to_rad"] - rep["from_rad"], **m.as_dict()})
     if as_json:
         click.echo(json.dumps({"axis": axis, "steps": reports}))
         return

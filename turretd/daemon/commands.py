@@ -59,6 +59,7 @@ class Step(_Cmd, tag="step"):
     amplitude_rad: float
     duration_s: float = 5.0
     settling_band: float = 0.02
+    trace: bool = False  # include time, position, reference and command samples in the reply
 
 
 class Gains(_Cmd, tag="gains"):

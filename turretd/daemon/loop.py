@@ -200,10 +200,12 @@ class Daemon:
     def _event(self, kind: str, axis: str | None, code: str | None, message: str) -> None:
         self.port.event({"t_s": self.t_now, "kind": kind, "axis": axis, "code": code, "message": message})
 
-    def _latch(self, ax: AxisRuntime, code: str, reason: str, now: float) -> None:
-        if ax.lifecycle.latch(code, reason, now):
+    def _latch(self, ax: AxisRuntime, code: str, reason: str, now: float | None = None) -> None:
+        """Latch a fault on ``ax``, stamped with the loop's time (as events are)."""
+        t = self.t_now
+        if ax.lifecycle.latch(code, reason, t):
             ax.stepping = False
-            self.faults.append({"axis": ax.name, "code": code, "reason": reason, "t_s": now})
+            self.faults.append({"axis": ax.name, "code": code, "reason": reason, "t_s": t})
             self._event("fault", ax.name, code, reason)
 
     # -- enable / disable ----------------------------------------------------------------

@@ -167,7 +167,10 @@ class TelemetryService:
                 self._collectors.append(col)
             if col.done.wait(cmd.duration_s + 10.0) and col.metrics is not None:
                 reply = {"ok": True, "axis": cmd.axis, "amplitude_rad": reply["to_rad"] - reply["from_rad"],
-                         **col.metrics}
+                         "from_rad": col.y0, "to_rad": col.target, "t_start_s": col.start,
+                         "duration_s": cmd.duration_s, **col.metrics}
+                if cmd.trace:
+                    reply["trace"] = {"t_s": col.t, "position_rad": col.y, "command": col.u}
             else:
                 reply = C.refuse("the step's telemetry did not arrive (loop stopped or ring dropping)")
             with self._lock:
