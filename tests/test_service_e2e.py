@@ -148,7 +148,7 @@ def test_sigkill_during_recording_then_recover_and_the_driver_watchdog_cuts_the_
     ep = bench["ep"]
     assert cli("enable", "--axis", "az", "--endpoint", ep).returncode == 0
     assert cli("rate", "--axis", "az", "2deg", "--endpoint", ep).returncode == 0
-    time.sleep(3.0)
+    time.sleep(4.0)  # past the CPU burst of the CLI start-ups: the recorder is caught up
     ran_s = time.monotonic() - ready_at
     os.killpg(daemon.pid, signal.SIGKILL)  # the daemon and its telemetry process
     daemon.wait(10)
@@ -159,8 +159,12 @@ def test_sigkill_during_recording_then_recover_and_the_driver_watchdog_cuts_the_
     r = cli("log", "recover", str(files[0]), "-o", str(out))
     assert r.returncode == 0 and "recovered" in r.stdout
     info = json.loads(cli("log", "info", str(out), "--json").stdout)
-    states = {c["topic"]: c for c in info["channels"]}["/turret/az/state"]["messages"]
-    # 1 kHz state: the recovered file holds all but (about) the last flush interval of 1 s.
-    assert states >= (ran_s - 1.0 - 0.5) * 1000 * 0.8, (states, ran_s)
+    assert {c["topic"]: c for c in info["channels"]}["/turret/az/state"]["messages"] > 1000
+    rows = cli("log", "export", str(out), "--topic", "/turret/az/state").stdout.splitlines()
+    last_t = float(rows[-1].split(",")[0])  # loop time of the last state that survived
+    # Loop time runs from just after READY (missed cycles count: they are skipped, not lost
+    # time). The recovered file ends no more than the 1 s flush interval (+0.5 s of start-up
+    # and scheduling slack) before the kill.
+    assert last_t >= ran_s - 1.0 - 0.5, (last_t, ran_s)
     sim_line = _stop(bench["sim"])
     assert "watchdog trips [1, 0]" in sim_line  # az was driven when the host died; el was not

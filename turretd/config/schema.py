@@ -324,6 +324,10 @@ class TelemetryConfig(_Base, kw_only=True):
     ring_records: Annotated[int, Meta(ge=64, le=1 << 20, description="state records buffered; "
                                       "a full ring drops and counts")] = 8192
     frame_ring_records: Annotated[int, Meta(ge=64, le=1 << 22)] = 32768
+    niceness: Annotated[int, Meta(ge=0, le=19, description=(
+        "nice value of the telemetry process. Higher takes less CPU from the devices and the "
+        "loop's reader thread under contention, but the process then lags: what it has not "
+        "yet recorded is lost if the daemon is killed, beyond the 1 s flush bound"))] = 0
 
 
 class HilConfig(_Base, kw_only=True):

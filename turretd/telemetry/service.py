@@ -287,16 +287,12 @@ class TelemetryService:
             self.frame_ring.close()
 
 
-# Under CPU contention the scheduler serves the control process's reader thread and the
-# devices first: this process may lag (its ring buffers seconds, and drops and counts).
-NICENESS = 10
-
-
 def main(cfg_builtins: dict, names: dict, conn) -> None:
     """Entry of the telemetry process (``multiprocessing`` spawn target)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # the daemon decides when we stop
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     import os
-    os.nice(NICENESS)
     cfg = msgspec.convert(cfg_builtins, HilConfig)
+    if cfg.telemetry.niceness:
+        os.nice(cfg.telemetry.niceness)
     TelemetryService(cfg, names, conn).run()
