@@ -5,11 +5,11 @@ in simulated time); the device-level simulator that plays encoder, gyro and driv
 bus is built on the same objects.
 """
 
-from .axis import AxisPlant, AxisState
+from .axis import AxisPlant
 from .motor import MotorModel, discretize
 from .sensors import Encoder, Gyro
 from .ship import ShipMotion, sea_state_parameters
 from .turret import TurretPlant
 
-__all__ = ["AxisPlant", "AxisState", "Encoder", "Gyro", "MotorModel", "ShipMotion",
+__all__ = ["AxisPlant", "Encoder", "Gyro", "MotorModel", "ShipMotion",
            "TurretPlant", "discretize", "sea_state_parameters"]

@@ -22,8 +22,6 @@ parts are applied with their value at the start of the step:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 from turretd.config.schema import DriverConfig, MechanicsConfig, MotorConfig
 
 from .motor import MotorModel, discretize
@@ -31,16 +29,6 @@ from .substeps import substeps
 
 VOLTAGE = 0
 CURRENT = 1
-
-
-@dataclass(frozen=True)
-class AxisState:
-    """Snapshot of an axis, load side, relative to the base."""
-
-    position_rad: float
-    rate_rad_s: float
-    current_a: float
-    voltage_v: float
 
 
 class AxisPlant:
@@ -91,9 +79,6 @@ class AxisPlant:
     def rate_rad_s(self) -> float:
         """Load rate relative to the base [rad/s]."""
         return self.w / self.gear_ratio
-
-    def state(self) -> AxisState:
-        return AxisState(self.position_rad, self.rate_rad_s, self.i, self.v)
 
     def advance(self, mode: int, command: float, n_steps: int, base_accel_rad_s2: float = 0.0,
                 braked: bool = False) -> None:

@@ -34,9 +34,6 @@ ALLOWED = {
     FAULT: {"status", "config", "disable", "clear_faults"},
 }
 
-# Fault codes: how each is detected is documented where it is raised (turretd/daemon/loop.py).
-FAULT_CODES = ("no_readings", "stale_encoder", "stale_gyro", "driver_fault", "lockstep_timeout")
-
 
 @dataclass(frozen=True)
 class Fault:

@@ -19,15 +19,6 @@ class StepProfile:
         self.reference = dict(positions)
         self._next = {a: 0 for a in self.moves}
 
-    def at(self, axis: str, t: float) -> float:
-        moves = self.moves[axis]
-        i = self._next[axis]
-        while i < len(moves) and moves[i][0] <= t:
-            self.reference[axis] = moves[i][1]
-            i += 1
-        self._next[axis] = i
-        return self.reference[axis]
-
     def due(self, axis: str, t: float) -> float | None:
         """The target of a move of ``axis`` that falls due at ``t`` (once), else None."""
         moves = self.moves[axis]
