@@ -125,3 +125,20 @@ def test_bad_hil_files_name_the_key(tmp_path, edit, path, reason):
     with pytest.raises(ConfigError) as info:
         load_hil(p)
     assert info.value.key_path == path and reason in info.value.reason
+
+
+def test_environment_overrides_the_file_and_bad_values_name_the_key():
+    from turretd.config import load_hil
+    from turretd.config.load import config_dir, env_overrides
+    path = config_dir() / "hil.toml"
+    assert env_overrides({"TURRETD__LOOP__RATE_HZ": "500", "OTHER": "x", "TURRETD__BUS__CHANNEL": "vcan0"}) == {
+        "loop.rate_hz": 500, "bus.channel": "vcan0"}
+    cfg = load_hil(path, {"TURRETD__LOOP__RATE_HZ": "500", "TURRETD__LOOP__LOCKSTEP": "true",
+                          "TURRETD__SIM__HOST_TIMEOUT_S": "0.5"})
+    assert cfg.loop.rate_hz == 500 and cfg.loop.lockstep is True and cfg.sim.host_timeout_s == 0.5
+    assert cfg.turret.period_s == pytest.approx(2e-3)  # the turret follows the loop rate
+    with pytest.raises(ConfigError) as info:
+        load_hil(path, {"TURRETD__LOOP__RATE_HZ": "fast"})
+    assert info.value.key_path == "loop.rate_hz" and "environment" in str(info.value)
+    with pytest.raises(ConfigError, match="unknown field `colour`"):
+        load_hil(path, {"TURRETD__LOOP__COLOUR": "red"})

@@ -149,12 +149,57 @@ def _check_loopback(cfg, source: str) -> None:
                                              f"set allow_non_loopback = true to reach another machine", source)
 
 
-def load_hil(path: str | Path):
-    """A HIL/daemon configuration file: turret resolved, moves checked against its axes."""
+ENV_PREFIX = "TURRETD__"
+
+
+def env_overrides(environ: dict | None = None) -> dict[str, object]:
+    """``TURRETD__LOOP__RATE_HZ=2000`` → ``{"loop.rate_hz": 2000}``: each variable names a
+    key path (``__`` between levels, case-insensitive), its value is read as a TOML value
+    (a bare word that is not one is a string)."""
+    environ = os.environ if environ is None else environ
+    out = {}
+    for name, value in environ.items():
+        if not name.startswith(ENV_PREFIX):
+            continue
+        key = ".".join(p.lower() for p in name[len(ENV_PREFIX):].split("__"))
+        try:
+            out[key] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            out[key] = value
+    return out
+
+
+def _apply(raw: dict, overrides: dict[str, object], source: str) -> None:
+    for key, value in overrides.items():
+        node = raw
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ConfigError(key, f"{p!r} is not a table (from the environment)", source)
+        node[parts[-1]] = value
+
+
+def load_hil(path: str | Path, environ: dict | None = None):
+    """A HIL/daemon configuration file: turret resolved, moves checked against its axes.
+
+    Precedence: command-line options (applied by the CLI afterwards) > environment
+    (``TURRETD__SECTION__KEY``, see :func:`env_overrides`) > file > defaults.
+    """
     from .schema import HilConfig
     path = Path(path)
     src = str(path)
-    raw = decode(_read(path), HilConfig, src)
+    overrides = env_overrides(environ)
+    if overrides:
+        try:
+            raw_dict = tomllib.loads(_read(path).decode("utf-8"))
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+            raise ConfigError("(file)", f"not valid TOML: {err}", src) from err
+        _apply(raw_dict, overrides, f"{src} + environment ({', '.join(sorted(overrides))})")
+        src = f"{src} + environment"
+        raw = convert(raw_dict, HilConfig, src)
+    else:
+        raw = decode(_read(path), HilConfig, src)
     if isinstance(raw.turret, str):
         turret = load_turret(raw.turret) if not raw.turret.endswith(".toml") else load_turret_file(
             (path.parent / raw.turret) if not Path(raw.turret).is_absolute() else raw.turret)
