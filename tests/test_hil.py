@@ -8,7 +8,6 @@ import itertools
 import threading
 
 import msgspec
-import numpy as np
 import pytest
 
 from drivers.protocol import MODE_CURRENT, MODE_OFF, catalogue

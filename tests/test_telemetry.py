@@ -3,7 +3,6 @@
 import multiprocessing as mp
 import shutil
 
-import pytest
 
 from turretd.telemetry.records import AxisState, json_schema, state_struct
 from turretd.telemetry.recording import Recorder, info, iter_messages, recover

@@ -6,7 +6,6 @@ import csv
 import math
 from pathlib import Path
 
-from .metrics import StepMetrics
 from .steptest import StepResult
 
 ROWS = [
@@ -54,10 +53,6 @@ def metrics_table(result: StepResult) -> str:
     return "\n".join(lines)
 
 
-def _metrics_dict(m: StepMetrics) -> dict:
-    return m.as_dict()
-
-
 def result_json(result: StepResult) -> dict:
     """One JSON-able object: the first axis's metrics at the top level, every axis under ``axes``."""
     names = list(result.axes)
@@ -66,8 +61,8 @@ def result_json(result: StepResult) -> dict:
            "controller": result.controller, "amplitude_rad": result.spec.amplitude_rad,
            "duration_s": result.spec.duration_s, "settling_band": result.spec.settling_band,
            "command_kind": first.command_kind, "diverged_at_s": first.diverged_at_s}
-    out.update(_metrics_dict(first.metrics))
-    out["axes"] = {n: dict(_metrics_dict(t.metrics), diverged_at_s=t.diverged_at_s,
+    out.update(first.metrics.as_dict())
+    out["axes"] = {n: dict(t.metrics.as_dict(), diverged_at_s=t.diverged_at_s,
                            command_kind=t.command_kind) for n, t in result.axes.items()}
     return out
 

@@ -109,11 +109,8 @@ def run_step(cfg: TurretConfig, spec: StepSpec, choice: ControllerChoice = Contr
     for k, name in enumerate(names):
         r = [np.asarray(x[:n_done]) for x in rec[k]]
         pos = r[0]
-        if diverged_at[k] is not None or any(d is not None for d in diverged_at):
-            m = diverged_metrics() if diverged_at[k] is not None else step_metrics(
-                t, pos, amp, r[2], spec.settling_band, y0=0.0)
-        else:
-            m = step_metrics(t, pos, amp, r[2], spec.settling_band, y0=0.0)
+        m = (diverged_metrics() if diverged_at[k] is not None
+             else step_metrics(t, pos, amp, r[2], spec.settling_band, y0=0.0))
         result.axes[name] = AxisTrace(name, ctls[k].command_kind, t, np.full(n_done, amp), pos,
                                       r[1], r[2], r[3], r[4], m, diverged_at[k])
     return result

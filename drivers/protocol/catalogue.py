@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-from .crc import crc8_continue, crc8_sae_j1850, crc8_state
+from .crc import crc8_continue, crc8_state
 
 AXES_MAX = 4
 MODE_OFF, MODE_VOLTAGE, MODE_CURRENT = 0, 1, 2
@@ -89,7 +89,7 @@ def _generate(name: str, frame_id: int, signals: tuple[SignalSpec, ...]):
     """Source for pack(values, counter) -> bytes and unpack(data) -> (values, counter)."""
     n = len(signals)
     args = ", ".join(f"v{k}" for k in range(n)) + ("," if n == 1 else "")
-    lines = [f"def pack(values, counter):", f"    {args} = values"]
+    lines = ["def pack(values, counter):", f"    {args} = values"]
     terms = []
     for k, sig in enumerate(signals):
         tol = 1e-9 * abs(sig.scale)
@@ -99,11 +99,11 @@ def _generate(name: str, frame_id: int, signals: tuple[SignalSpec, ...]):
         terms.append(f"((int(round((v{k} - {sig.offset!r}) / {sig.scale!r})) & {(1 << sig.length) - 1}) << {sig.start})")
     terms.append("((counter & 255) << 48)")
     lines.append(f"    body = ({' | '.join(terms)}).to_bytes(8, 'little')[:7]")
-    lines.append(f"    return body + bytes((crc(ID_STATE, body),))")
+    lines.append("    return body + bytes((crc(ID_STATE, body),))")
     lines.append("def unpack(data):")
     lines.append(f"    if len(data) != {FRAME_LENGTH}:")
     lines.append(f"        raise FrameError('length', '{name}: %d bytes, expected {FRAME_LENGTH}' % len(data))")
-    lines.append(f"    if crc(ID_STATE, data[:7]) != data[7]:")
+    lines.append("    if crc(ID_STATE, data[:7]) != data[7]:")
     lines.append(f"        raise FrameError('crc', '{name}: CRC mismatch')")
     lines.append("    raw = int.from_bytes(data, 'little')")
     outs = []

@@ -14,7 +14,6 @@ import click
 
 from ..errors import TurretdError
 from ..report import fmt
-from ..units import parse_angle
 from .options import ANGLE, DURATION
 
 

@@ -67,7 +67,9 @@ def export_cmd(file, topic, output):
     out = open(output, "w", newline="") if output else sys.stdout
     w = None
     n = 0
-    for t, *_, data in ((tp, *rest) for tp, *rest in iter_messages(file) if tp == topic):
+    for msg_topic, *_, data in iter_messages(file):
+        if msg_topic != topic:
+            continue
         msg = json.loads(data)
         flat = {k: (json.dumps(v) if isinstance(v, (dict, list)) else v) for k, v in msg.items()}
         if w is None:

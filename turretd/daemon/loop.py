@@ -35,7 +35,7 @@ from turretd.errors import TurretdError
 from turretd.metrics import step_metrics
 
 from . import commands as C
-from .lifecycle import ENABLED, FAULT, IDLE, STATE_CODES, Lifecycle
+from .lifecycle import ENABLED, FAULT, STATE_CODES, Lifecycle
 from .profile import StepProfile
 from .stats import percentiles_us
 from .timing import DeadlineTimer
@@ -200,7 +200,7 @@ class Daemon:
     def _event(self, kind: str, axis: str | None, code: str | None, message: str) -> None:
         self.port.event({"t_s": self.t_now, "kind": kind, "axis": axis, "code": code, "message": message})
 
-    def _latch(self, ax: AxisRuntime, code: str, reason: str, now: float | None = None) -> None:
+    def _latch(self, ax: AxisRuntime, code: str, reason: str) -> None:
         """Latch a fault on ``ax``, stamped with the loop's time (as events are)."""
         t = self.t_now
         if ax.lifecycle.latch(code, reason, t):
@@ -261,7 +261,7 @@ class Daemon:
             ax = entry[0]
             enc, gyro = entry[1].latest, entry[2].latest
             if enc is None or gyro is None:
-                self._latch(ax, "no_readings", "no sensor readings", now)
+                self._latch(ax, "no_readings", "no sensor readings")
                 reads.append((0.0, 0.0))
                 continue
             # Staleness counts the cycles this loop ran without a new reading, so a freeze of
@@ -278,10 +278,10 @@ class Daemon:
                     ages[j] = age
                 if quiet[j] > limit:
                     self._latch(ax, f"stale_{name}", f"stale {name}: no new reading for {quiet[j]} cycles "
-                                                     f"({1e3 * age:.1f} ms)", now)
+                                                     f"({1e3 * age:.1f} ms)")
             fb = entry[10].latest
             if fb is not None and fb[3] and ax.lifecycle.state == ENABLED:
-                self._latch(ax, "driver_fault", f"driver reports fault bits {fb[3]:#04x}", now)
+                self._latch(ax, "driver_fault", f"driver reports fault bits {fb[3]:#04x}")
             reads.append((enc[0], gyro[0]))
         t1 = pc()
         profile = self.profile
@@ -560,7 +560,7 @@ class Daemon:
                     left = deadline - self.clock()
                     if left <= 0:
                         self._latch(ax, "lockstep_timeout",
-                                    f"lock-step: no {link.codec.name} for tick counter {counter}", self.clock())
+                                    f"lock-step: no {link.codec.name} for tick counter {counter}")
                         return
                     link.event.wait(left)
                     link.event.clear()
