@@ -8,12 +8,17 @@ gyro reading; driver feedback and device heartbeats go out at their own rates.
 
 The driver is modelled like a real one:
 
-* it accepts a command frame only with a good CRC; bad ones are counted (fault bit 4);
+* it accepts a command frame only with a good CRC; bad ones are counted, and
+  ``sim.bad_command_trip`` of them in a row trip it (fault bit 4);
+* it trips itself on over-current (bit 0), over-temperature (bit 1) and a bus voltage out
+  of range (bit 2), at the levels of :class:`SimConfig`;
 * ``MODE_OFF``, ``enable = 0``, or a tripped watchdog leave the bridge off: the current
   loop holds 0 A (no torque) and the axis's holding brake, if it has one, engages;
 * host-heartbeat watchdog: no host heartbeat or command for ``host_timeout_s`` trips it
-  (fault bit 3). It stays tripped until the host, heard again, sends a command with
-  ``enable = 0``; only then can it enable again.
+  (fault bit 3). A trip stays until the host, heard again, sends a command with
+  ``enable = 0`` and its cause is gone; only then can it enable again.
+
+Faults are injected into any device through :class:`plantsim.faults.FaultInjector`.
 
 Two modes: ``realtime`` (own 1 kHz deadline loop, wall clock) and ``lockstep`` (one period
 per SYNC frame: deterministic on a noisy machine). In lock-step, SYNC tick ``k`` makes the
@@ -34,6 +39,7 @@ from drivers.transports.base import Transport
 from turretd.config.schema import SimConfig, TurretConfig
 
 from .axis import CURRENT, VOLTAGE
+from .faults import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, FaultInjector
 from .turret import TurretPlant
 
 FAULT_OVERCURRENT = 1 << 0
@@ -54,6 +60,11 @@ class SimDriverState:
     commands: int = 0
     trips: int = 0
     tripped_at_s: float | None = None
+    trip_bits: int = 0          # latched self-trips (bits 0, 1, 2, 4)
+    cause_bits: int = 0         # what the driver sees now
+    bad_in_row: int = 0
+    seen: tuple = (0.0, 0.0, 0.0)   # current, bus voltage, temperature as the driver measures them
+    dead: bool = False
 
 
 @dataclass
@@ -103,14 +114,21 @@ class SimulatedTurret:
         self._readings_tick = -1
         self._readings: list[tuple[bytes, bytes]] = []
         self.voltage_nominal = [turret.axes[name].driver.voltage_limit_v for name in self.names]
+        self.continuous = [turret.axes[name].limits.continuous for name in self.names]
+        self.faults = FaultInjector(self.names, sim.faults)
+        self.ambient_c = 30.0
+        for d, v in zip(self.stats.drivers, self.voltage_nominal):
+            d.seen = (0.0, v, self.ambient_c)
 
     # -- reception (transport thread) ---------------------------------------------------
     def on_frame(self, t: float, frame_id: int, data: bytes) -> None:
         k = self._cmd_ids.get(frame_id)
         if k is not None:
-            self._on_command(k, t, data)
+            if self.faults.hears_commands(k):
+                self._on_command(k, t, self.faults.incoming(k, data) if self.faults.active else data)
         elif frame_id == self._host_hb_id:
-            self.last_host_s = t
+            if self.faults.hears_host():
+                self.last_host_s = t
         elif frame_id == self._sync.frame_id:
             try:
                 (tick,), _ = self._sync.unpack(data)
@@ -125,27 +143,43 @@ class SimulatedTurret:
         try:
             (mode, enable, setpoint), _ = self._cmd_codecs[k].unpack(data)
         except FrameError:
-            d.bad_commands += 1
+            with self._lock:
+                d.bad_commands += 1
+                d.bad_in_row += 1
+                if d.bad_in_row >= self.sim.bad_command_trip:
+                    d.trip_bits |= FAULT_BAD_COMMANDS
             return
         with self._lock:
             d.commands += 1
+            d.bad_in_row = 0
             d.last_command_s = t
             d.mode, d.enable, d.setpoint = int(mode), bool(enable), setpoint
-            if d.watchdog_tripped and not d.enable and t - self.last_host_s < self.sim.host_timeout_s:
-                d.watchdog_tripped = False  # re-armed by an explicit disable from a live host
+            if not d.enable and t - self.last_host_s < self.sim.host_timeout_s:
+                # Re-armed by an explicit disable from a live host, for the causes that are gone.
+                d.watchdog_tripped = False
+                d.trip_bits &= d.cause_bits
 
     # -- the device side of one period -------------------------------------------------
     def _outputs(self, now: float) -> tuple[list[int], list[float], list[bool]]:
         modes, cmds, braked = [], [], []
         timeout = self.sim.host_timeout_s
+        sim = self.sim
+        v_lo, v_hi = sim.bus_voltage_range_v
         with self._lock:
-            for d in self.stats.drivers:
+            for k, d in enumerate(self.stats.drivers):
+                cur, volt, temp, d.dead = self.faults.driver(k, self.plant.axes[k].i, self.voltage_nominal[k],
+                                                             self.ambient_c)
+                d.seen = (cur, volt, temp)
+                d.cause_bits = ((FAULT_OVERCURRENT if abs(cur) > sim.overcurrent_trip_a else 0)
+                                | (FAULT_OVERTEMP if temp > sim.temperature_trip_c else 0)
+                                | (FAULT_BUS_VOLTAGE if not v_lo <= volt <= v_hi else 0))
+                d.trip_bits |= d.cause_bits
                 host_gone = now - self.last_host_s > timeout or now - d.last_command_s > timeout
                 if host_gone and d.enable and d.mode != MODE_OFF and not d.watchdog_tripped:
                     d.watchdog_tripped = True
                     d.trips += 1
                     d.tripped_at_s = now
-                on = d.enable and not d.watchdog_tripped and d.mode != MODE_OFF
+                on = d.enable and not d.watchdog_tripped and d.mode != MODE_OFF and not d.trip_bits and not d.dead
                 braked.append(not on)
                 if on and d.mode == MODE_VOLTAGE:
                     modes.append(VOLTAGE)
@@ -160,35 +194,51 @@ class SimulatedTurret:
 
     def driver_output_on(self, k: int) -> bool:
         d = self.stats.drivers[k]
-        return d.enable and not d.watchdog_tripped and d.mode != MODE_OFF
+        return d.enable and not d.watchdog_tripped and d.mode != MODE_OFF and not d.trip_bits and not d.dead
+
+    def _inject(self, tick: int) -> None:
+        for what, a in self.faults.advance(tick * self.turret.period_s):
+            if a.cfg.kind == "bus_off":
+                self.transport.send_error(CAN_ERR_BUSOFF if what == "start" else CAN_ERR_RESTARTED)
 
     def _send_readings(self, tick: int) -> None:
         send = self.transport.send
         counter = tick & 0xFF
         p = self.plant
+        inj = self.faults
         if tick != self._readings_tick:
             # Sample each sensor once per tick: a repeated SYNC resends, it does not resample.
-            self._readings = [(self._enc[k].pack((_clamp(p.read_encoder(k), 214.7), 0), counter),
-                               self._gyro[k].pack((_clamp(p.read_gyro(k), 214.7), 0), counter))
+            self._inject(tick)
+            self._readings = [(self._enc[k].pack((_clamp(self._encoder_value(k), 214.7), 0), counter),
+                               self._gyro[k].pack((_clamp(inj.sensor(k, "gyro", p.read_gyro(k)), 214.7), 0),
+                                                  counter))
                               for k in range(len(self.names))]
             self._readings_tick = tick
+        out = inj.outgoing
         for k, (enc_frame, gyro_frame) in enumerate(self._readings):
             send_enc, send_gyro = self._senders[k]
-            send_enc(self._enc[k].frame_id, enc_frame)
-            send_gyro(self._gyro[k].frame_id, gyro_frame)
+            out(k, "encoder", send_enc, self._enc[k].frame_id, enc_frame)
+            out(k, "gyro", send_gyro, self._gyro[k].frame_id, gyro_frame)
         if tick % self._fb_every == 0:
             for k in range(len(self.names)):
                 d = self.stats.drivers[k]
-                faults = (FAULT_HOST_LOST if d.watchdog_tripped else 0) | (
-                    FAULT_BAD_COMMANDS if d.bad_commands else 0)
+                faults = (FAULT_HOST_LOST if d.watchdog_tripped else 0) | d.trip_bits
+                cur, volt, temp = d.seen
                 fb = self._fb[k]
-                send(fb.frame_id, fb.pack((_clamp(p.axes[k].i, 32.7), self.voltage_nominal[k], 30, faults),
-                                          (tick // self._fb_every) & 0xFF))
+                out(k, "driver", send, fb.frame_id,
+                    fb.pack((_clamp(cur, 32.7), _clamp(volt, 655), _clamp(temp, 127), faults),
+                            (tick // self._fb_every) & 0xFF))
         if tick % self._hb_every == 0:
             for k in range(len(self.names)):
-                for codec in self._hb[k]:
-                    send(codec.frame_id, codec.pack((1,), self._hb_counter))
+                for device, codec in zip(("driver", "encoder", "gyro"), self._hb[k]):
+                    out(k, device, send, codec.frame_id, codec.pack((1,), self._hb_counter))
             self._hb_counter = (self._hb_counter + 1) & 0xFF
+        inj.release_delayed()
+
+    def _encoder_value(self, k: int) -> float:
+        v = self.faults.sensor(k, "encoder", self.plant.read_encoder(k))
+        # A continuous axis has a one-turn absolute encoder: [-π, π); the host unwraps it.
+        return math.remainder(v, 2 * math.pi) if self.continuous[k] else v
 
     def step(self, now: float) -> None:
         """Advance the physics one period with the drivers' outputs."""

@@ -155,8 +155,8 @@ def test_a_stale_encoder_latches_a_fault_and_the_output_goes_off(geared):
         d.cycle(0.001 + k * 1e-3, 1e-3, 0.05 + k * 1e-3, 0)
         if d.axes[1].fault:
             break
-    assert k == 20, k
-    assert d.axes[1].fault.startswith("stale encoder: no new reading for 21 cycles") and not d.axes[1].enabled
+    assert k == 19, k  # the last reading was at cycle 0: stale at 20 cycles = stale_after_s
+    assert d.axes[1].fault.startswith("stale encoder: no new reading for 20 cycles") and not d.axes[1].enabled
     el_cmd = catalogue().for_axis("DRV_CMD", 1)
     (mode, enable, setpoint), _ = el_cmd.unpack(dict(sink.sent)[el_cmd.frame_id])
     assert (mode, enable, setpoint) == (MODE_OFF, 0, 0.0)

@@ -32,10 +32,11 @@ def _cmd(*args: str) -> list[str]:
 
 
 def run_demo(config: str, lockstep: bool, timeout_s: float = 120.0, port: int | None = None,
-             record_dir: str | None = None) -> dict:
+             record_dir: str | None = None, env: dict | None = None) -> dict:
+    """``env``: extra environment of both processes (``TURRETD__…`` configuration overrides)."""
     port = port or free_port()
     mode = "--lockstep" if lockstep else "--realtime"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
     with tempfile.TemporaryDirectory(prefix="turretd-demo-") as tmp:
         result_path = Path(tmp) / "result.json"
         sim = subprocess.Popen(_cmd("sim", "--config", config, "--port", str(port), mode),

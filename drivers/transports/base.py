@@ -15,6 +15,8 @@ class TransportStats:
     rx: int = 0
     tx_errors: int = 0
     rx_errors: int = 0      # error frames, malformed stream bytes, undecodable frames
+    error_frames: int = 0   # CAN error frames among rx_errors
+    bus_off: bool = False   # the controller reported bus-off and has not restarted since
     last_error: str = ""
 
     def as_dict(self) -> dict:
@@ -74,6 +76,21 @@ class Transport:
 
     def _write(self, frame_id: int, data: bytes) -> None:
         raise NotImplementedError
+
+    def send_error(self, flags: int) -> bool:
+        """Send an error frame (simulated controllers only; a serial link has none)."""
+        return False
+
+    def _on_error_frame(self, flags: int) -> None:
+        """Count an error frame; track bus-off (CAN_ERR_BUSOFF) and restart (CAN_ERR_RESTARTED)."""
+        st = self.stats
+        st.rx_errors += 1
+        st.error_frames += 1
+        if flags & 0x040:
+            st.bus_off = True
+            st.last_error = "bus-off"
+        if flags & 0x100:
+            st.bus_off = False
 
     def close(self) -> None:
         self._running.clear()

@@ -82,7 +82,10 @@ class CanTransport(Transport):
         if msg is None:
             return
         t = time.monotonic()
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+        if msg.is_error_frame:
+            self._on_error_frame(msg.arbitration_id)
+            return
+        if msg.is_remote_frame or msg.is_extended_id:
             self.stats.rx_errors += 1
             return
         self.stats.rx += 1
@@ -90,6 +93,17 @@ class CanTransport(Transport):
 
     def _write(self, frame_id: int, data: bytes) -> None:
         self.bus.send(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False), timeout=0.01)
+
+    def send_error(self, flags: int) -> bool:
+        """An error frame as a SocketCAN controller reports one (the simulator's bus faults)."""
+        try:
+            self.bus.send(can.Message(arbitration_id=flags, is_error_frame=True, is_extended_id=False,
+                                      data=bytes(8)), timeout=0.01)
+        except Exception as err:
+            self.stats.tx_errors += 1
+            self.stats.last_error = f"{type(err).__name__}: {err}"
+            return False
+        return True
 
     def _close(self) -> None:
         if self._sender is not None:

@@ -176,6 +176,13 @@ def faults_cmd(c, as_json, clear, axis):
     _emit(r, as_json, text)
 
 
+@_command("estop", "Emergency stop: every axis's output off and brakes on now (not a ramp: "
+                  "use stop for that); cleared only by faults --clear.")
+def estop_cmd(c, as_json):
+    r = c.request("estop")
+    _emit(r, as_json, "EMERGENCY STOP: every axis off; clear with: turretd faults --clear")
+
+
 @click.option("--count", type=int, default=None, help="stop after this many refreshes")
 @click.option("--interval", type=DURATION, default="0.2s", show_default=True)
 @_command("watch", "A live view of every axis (Ctrl-C to leave).")
@@ -269,7 +276,8 @@ def config_cmd(c, as_json):
     _emit(r, as_json, json.dumps(r.get("config"), indent=2, default=float) if r.get("ok") else None)
 
 
-COMMANDS = [config_cmd, status_cmd, enable_cmd, disable_cmd, stop_cmd, move_cmd, rate_cmd, gains_cmd, faults_cmd, watch_cmd]
+COMMANDS = [config_cmd, status_cmd, enable_cmd, disable_cmd, stop_cmd, move_cmd, rate_cmd, gains_cmd, faults_cmd,
+            estop_cmd, watch_cmd]
 
 
 def live_step(endpoints, name, axis, amplitude, duration, settling_band, as_json, plot):

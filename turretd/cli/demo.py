@@ -39,3 +39,32 @@ def demo_cmd(config_path, lockstep, timeout_s, record_dir, as_json):
     click.echo(f"{'metric':<28}" + "".join(f"{n:>14}" for n in names))
     for key, label in keys:
         click.echo(f"{label:<28}" + "".join(f"{fmt(result['axes'][n].get(key)):>14}" for n in names))
+
+
+@click.command("soak")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False), default=None,
+              help="HIL configuration (default: configs/hil.toml)")
+@click.option("--duration", "duration_s", type=click.FloatRange(min=10), default=600.0, show_default=True,
+              help="seconds of real time")
+@click.option("--json", "as_json", is_flag=True, help="print the result as one JSON object")
+def soak_cmd(config_path, duration_s, as_json):
+    """A long real-time HIL run of a scanning turret with the default watchdogs: it must
+    raise no fault. Prints how close each watchdog came to its level. Exit 1 on a fault."""
+    from ..soak import run_soak
+    r = run_soak(config_path or str(config_dir() / "hil.toml"), duration_s)
+    if as_json:
+        click.echo(json.dumps(r, default=float))
+    else:
+        click.echo(f"soak {r['duration_s']:g} s, {r['moves']} moves, {r['cycles']} cycles, "
+                   f"{r['missed_cycles']} missed; faults: {r['false_faults']}")
+        for f in r["faults"]:
+            click.echo(f"  t {f['t_s']:.3f} {f['axis']}: {f['code']}: {f['reason']}")
+        click.echo(f"loop-overrun budget: fullest {r['max_overrun_level']:.0f} of {r['overrun_budget']}")
+        for name, q in r["max_quiet_cycles"].items():
+            click.echo(f"{name}: longest silence in cycles: encoder {q['encoder']}, gyro {q['gyro']} "
+                       f"(level {r['stale_after_cycles']}), feedback {q['feedback']} "
+                       f"(level {r['feedback_stale_after_cycles']}); link errors {r['link_errors'][name]}")
+        click.echo(f"wake-up lateness µs: {r['lateness_us']}")
+        click.echo(r["simulator"])
+    if r["false_faults"]:
+        raise SystemExit(1)

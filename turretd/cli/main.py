@@ -32,9 +32,10 @@ def cli() -> None:
 
 def _register() -> None:
     from .bench import bench_cmd
+    from .campaign import campaign_cmd, fault_table_cmd
     from .client import COMMANDS
     from .log import log_group
-    from .demo import demo_cmd
+    from .demo import demo_cmd, soak_cmd
     from .hil import run_cmd, sim_cmd
     from .paper import paper_cmd
     from .presets import presets_cmd
@@ -42,7 +43,10 @@ def _register() -> None:
     from .step import step_cmd
     cli.add_command(step_cmd)
     cli.add_command(demo_cmd)
+    cli.add_command(soak_cmd)
     cli.add_command(bench_cmd)
+    cli.add_command(campaign_cmd)
+    cli.add_command(fault_table_cmd)
     cli.add_command(log_group)
     for c in COMMANDS:
         cli.add_command(c)

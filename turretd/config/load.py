@@ -107,6 +107,22 @@ def _resolve(cfg: TurretConfig, source: str) -> TurretConfig:
                 and lim.position_min_rad >= lim.position_max_rad):
             raise ConfigError(f"axes.{name}.limits.position_min_rad",
                               f"{lim.position_min_rad} is not below position_max_rad {lim.position_max_rad}", source)
+        if lim.continuous and (lim.position_min_rad is not None or lim.position_max_rad is not None):
+            raise ConfigError(f"axes.{name}.limits.continuous",
+                              "a continuous axis has no position limits: remove position_min_rad/"
+                              "position_max_rad, or set continuous = false for a cable-wrapped axis", source)
+        if lim.continuous and axis.kind != "azimuth":
+            raise ConfigError(f"axes.{name}.limits.continuous", "only an azimuth axis can turn without end",
+                              source)
+        if (lim.bus_voltage_min_v is not None and lim.bus_voltage_max_v is not None
+                and lim.bus_voltage_min_v >= lim.bus_voltage_max_v):
+            raise ConfigError(f"axes.{name}.limits.bus_voltage_min_v",
+                              f"{lim.bus_voltage_min_v} is not below bus_voltage_max_v {lim.bus_voltage_max_v}",
+                              source)
+        if lim.rate_max_rad_s is not None and lim.overspeed_rad_s is not None \
+                and lim.overspeed_rad_s <= lim.rate_max_rad_s:
+            raise ConfigError(f"axes.{name}.limits.overspeed_rad_s",
+                              f"{lim.overspeed_rad_s} must exceed rate_max_rad_s {lim.rate_max_rad_s}", source)
         a = axis.control.adaptive
         if a.kp_min_ratio > a.kp_max_ratio:
             raise ConfigError(f"axes.{name}.control.adaptive.kp_min_ratio",

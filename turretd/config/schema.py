@@ -142,6 +142,25 @@ class LimitsConfig(_Base, kw_only=True):
                                   "command limit") | None = None
     accel_max_rad_s2: _f(gt=0, desc="largest commanded acceleration [rad/s²]") = 5.0
     settle_band_rad: _f(gt=0, desc="a move has settled once within this of its target [rad]") = 1e-3
+    # True: the axis turns without end (an azimuth on a slip ring): no position limits, the
+    # encoder reports one turn and the daemon unwraps it, an absolute move goes the short way.
+    # False with position limits: a cable-wrapped or stopped axis; positions are multi-turn
+    # and a move never crosses a limit (it goes the long way round if it must).
+    continuous: bool = False
+    position_margin_rad: _f(gt=0, desc="measured position beyond a limit by more than this is "
+                                       "the position_limit fault [rad]") = 0.02
+    following_error_max_rad: _f(gt=0, desc="|reference - position| beyond this while enabled "
+                                           "is the following_error fault [rad]") = 0.1
+    overspeed_rad_s: _f(gt=0, desc="|measured rate| beyond this is the overspeed fault "
+                                   "[rad/s]; default 1.5 x the rate limit") | None = None
+    current_trip_a: _f(gt=0, desc="|driver current| beyond this is the overcurrent fault [A]; "
+                                  "default 1.5 x the most the axis can draw (current limit, or "
+                                  "stall current in voltage mode)") | None = None
+    bus_voltage_min_v: _f(gt=0, desc="driver bus voltage below this is the bus_voltage fault "
+                                     "[V]; default 0.75 x the driver's voltage limit") | None = None
+    bus_voltage_max_v: _f(gt=0, desc="above this [V]; default 1.25 x the voltage limit") | None = None
+    temperature_max_c: _f(desc="driver temperature above this is the overtemperature fault "
+                               "[°C]") = 85.0
 
 
 class AxisConfig(_Base, kw_only=True):
@@ -218,6 +237,27 @@ class HubConfig(_Base, kw_only=True):
     port: Annotated[int, Meta(ge=1, le=65535)] = 54701
 
 
+class InjectionConfig(_Base, kw_only=True):
+    """One fault the simulator injects (see plantsim.faults for the kinds and their fields)."""
+
+    kind: Literal["drop", "burst", "silence", "delay", "corrupt_crc", "corrupt_length",
+                  "corrupt_counter", "stuck", "encoder_jump", "gyro_bias", "driver_overcurrent",
+                  "driver_overtemp", "driver_bus_voltage", "bus_off", "death", "freeze"]
+    at_s: _f(0, desc="simulator time of the injection [s]") = 0.0
+    axis: str | None = None          # None: every axis (bus_off: the whole bus)
+    device: Literal["encoder", "gyro", "driver"] | None = None
+    duration_s: _f(0, desc="how long it lasts [s]; 0 = until the end") = 0.0
+    frames: Annotated[int, Meta(ge=1, description="burst: frames dropped")] = 1
+    probability: _f(0, 1, desc="drop: chance per frame") = 1.0
+    delay_s: _f(0, 1, desc="delay: added latency [s]") = 0.0
+    magnitude: float = 0.0          # encoder_jump [rad], gyro_bias [rad/s], driver_* [A, °C, V]
+
+
+class EndpointConfig(_Base, kw_only=True):
+    host: str = "127.0.0.1"
+    port: Annotated[int, Meta(ge=1, le=65535)] = 54702
+
+
 class SimConfig(_Base, kw_only=True):
     """The simulator playing the turret's devices (``turretd sim``)."""
 
@@ -230,6 +270,14 @@ class SimConfig(_Base, kw_only=True):
     priority: Annotated[int, Meta(ge=0, le=99, description=(
         "SCHED_FIFO priority of the simulator's loop and hub threads (0 = SCHED_OTHER). Real "
         "devices are not starved by other processes; a simulator at SCHED_OTHER is"))] = 0
+    overcurrent_trip_a: _f(gt=0, desc="the simulated driver trips (fault bit 0) above this "
+                                      "current [A]") = 30.0
+    temperature_trip_c: _f(desc="… above this temperature (bit 1) [°C]") = 90.0
+    bus_voltage_range_v: tuple[float, float] = (18.0, 30.0)  # … outside this bus voltage (bit 2)
+    bad_command_trip: Annotated[int, Meta(ge=1, description=(
+        "… after this many bad command frames without a good one in between (bit 4)"))] = 10
+    faults: list[InjectionConfig] = []
+    inject_listen: EndpointConfig | None = None  # UDP on loopback: JSON injections at run time
 
 
 class LoopConfig(_Base, kw_only=True):
@@ -250,7 +298,27 @@ class LoopConfig(_Base, kw_only=True):
     stale_after_s: _f(gt=0, hi=10, desc="a sensor with no new reading for this long, counted "
                                        "in cycles the loop ran (rate_hz·stale_after_s), is a "
                                        "fault [s]; a freeze of the whole machine does not count. "
-                                       "A PREEMPT_RT turret can use 5 ms") = 0.15
+                                       "Default 50 ms: this VM's simulator went 14 cycles silent in a minute. "
+                                       "A PREEMPT_RT turret can use 5 ms") = 0.05
+    feedback_stale_after_s: _f(gt=0, hi=10, desc="driver feedback silent this long (in cycles "
+                                                "run) is the stale_feedback fault [s]") = 0.1
+    link_errors_max: Annotated[int, Meta(ge=1, description=(
+        "CRC, length and counter-gap errors of one stream, or CAN error frames, beyond this "
+        "many within about link_errors_window_s is a fault"))] = 10
+    link_errors_window_s: _f(gt=0, hi=60, desc="the window of link_errors_max [s]") = 1.0
+    overrun_max_cycles: Annotated[int, Meta(ge=1, description=(
+        "missed loop cycles beyond this many within about a second is the loop_overrun "
+        "fault: a stall as long as the driver's 250 ms watchdog, or a quarter of the cycles lost "
+        "for a second. This VM loses 3-5 % of the cycles of a 1 kHz loop over python-can-remote, "
+        "in bursts, and its hypervisor stalls the guest 4-7 ms several times a minute; a "
+        "PREEMPT_RT turret computer can use 10"))] = 250
+    rate_check_window_s: _f(gt=0, hi=10, desc="gyro against encoder: compared over windows "
+                                             "of this length [s]") = 0.1
+    rate_mismatch_max_rad_s: _f(gt=0, desc="gyro rate minus encoder rate, averaged over a window, "
+                                           "beyond this is the sensor_mismatch fault [rad/s]; it "
+                                           "includes the deck's rate (the gyro is inertial): at sea "
+                                           "keep it above the ship's largest roll/pitch/yaw rate, "
+                                           "or feed the ship's rates") = 0.5
     heartbeat_rate_hz: _f(gt=0, hi=100, desc="host heartbeats per second") = 10.0
     startup_timeout_s: _f(gt=0, hi=60, desc="wait this long for every device at start [s]") = 5.0
     lockstep_timeout_s: _f(gt=0, hi=60, desc="lock-step: wait this long for a tick's readings [s]") = 2.0

@@ -78,9 +78,14 @@ class Faults(_Cmd, tag="faults"):
     pass
 
 
-Command = Union[Status, Config, Enable, Disable, Move, Rate, Stop, Step, Gains, ClearFaults, Faults]
+class Estop(_Cmd, tag="estop"):
+    """Emergency stop of every axis: output off and brakes on now (category 0)."""
+    axis: str | None = None  # ignored: an emergency stop stops the whole turret
+
+
+Command = Union[Status, Config, Enable, Disable, Move, Rate, Stop, Step, Gains, ClearFaults, Faults, Estop]
 VERBS = ("status", "config", "enable", "disable", "move", "rate", "stop", "step", "gains",
-         "clear_faults", "faults")
+         "clear_faults", "faults", "estop")
 MAX_PAYLOAD = 4096
 
 

@@ -11,27 +11,32 @@ enabled   the driver drives the motor; the position    move, rate (jog), stop, s
           loop follows the reference generator         status (gains: refused, disable first)
 fault     driver output off, brake engaged; the fault  clear-faults (only once the cause is gone),
           is latched with code, reason and time        disable, status
+estop     as fault, for every axis at once: entered    clear-faults (the operator's explicit
+          by the estop command                         reset), status
 ========  ===========================================  ==========================================
 
 Transitions: starting → idle when the axis's sensors are live; idle → enabled on enable;
 enabled → idle on disable (and at shutdown, after the axis is brought to rest); any state
-→ fault on a latched fault; fault → idle on clear-faults once the cause is gone. A fault is
-never cleared by itself.
+→ fault on a latched fault; any state → estop on estop (it replaces a latched fault, which
+stays in the fault history); fault or estop → idle on clear-faults once the cause is gone.
+A fault is never cleared by itself. ``estop`` is allowed in every state. The faults and
+their causes are in :mod:`turretd.daemon.faults`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-STARTING, IDLE, ENABLED, FAULT = "starting", "idle", "enabled", "fault"
-STATES = (STARTING, IDLE, ENABLED, FAULT)
+STARTING, IDLE, ENABLED, FAULT, ESTOP = "starting", "idle", "enabled", "fault", "estop"
+STATES = (STARTING, IDLE, ENABLED, FAULT, ESTOP)
 STATE_CODES = {s: k for k, s in enumerate(STATES)}
 
 ALLOWED = {
-    STARTING: {"status", "config"},
-    IDLE: {"status", "config", "enable", "disable", "gains", "clear_faults"},
-    ENABLED: {"status", "config", "disable", "move", "rate", "stop", "step", "clear_faults"},
-    FAULT: {"status", "config", "disable", "clear_faults"},
+    STARTING: {"status", "config", "estop"},
+    IDLE: {"status", "config", "enable", "disable", "gains", "clear_faults", "estop"},
+    ENABLED: {"status", "config", "disable", "move", "rate", "stop", "step", "clear_faults", "estop"},
+    FAULT: {"status", "config", "disable", "clear_faults", "estop"},
+    ESTOP: {"status", "config", "clear_faults", "estop"},
 }
 
 
@@ -61,6 +66,8 @@ class Lifecycle:
     def allows(self, command: str) -> str | None:
         if command in ALLOWED[self.state]:
             return None
+        if self.state == ESTOP:
+            return "emergency stop: clear it (clear_faults) first"
         if self.state == FAULT:
             return f"axis in fault ({self.fault.code}: {self.fault.reason}); clear the fault first"
         if command == "gains" and self.state == ENABLED:
@@ -83,16 +90,17 @@ class Lifecycle:
             self.state = IDLE
 
     def latch(self, code: str, reason: str, t_s: float) -> bool:
-        """Enter fault; True if this is a new fault (a latched one is kept, not overwritten)."""
-        if self.state == FAULT:
+        """Enter fault (estop for code "estop"); True if new. A latched fault is kept, not
+        overwritten, except by an emergency stop."""
+        if self.state == ESTOP or (self.state == FAULT and code != "estop"):
             return False
-        self.state = FAULT
+        self.state = ESTOP if code == "estop" else FAULT
         self.fault = Fault(code, reason, t_s)
         return True
 
     def clear(self, cause_present: str | None) -> str | None:
         """Back to idle; refused (with the reason) while ``cause_present`` names a live cause."""
-        if self.state != FAULT:
+        if self.state not in (FAULT, ESTOP):
             return None
         if cause_present:
             return f"cannot clear {self.fault.code}: {cause_present}"

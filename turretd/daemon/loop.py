@@ -1,12 +1,15 @@
 """The control loop of the daemon: per cycle read → update → write, on deadlines or in lock-step.
 
-* **read**: the latest encoder and gyro values of every axis, with their age. No new
-  reading for ``loop.stale_after_s`` worth of cycles that the loop actually ran latches
-  ``stale_encoder``/``stale_gyro`` (a freeze of the whole machine is not counted), and driver
-  feedback with fault bits latches ``driver_fault``. Either switches that axis's output
-  off (:mod:`turretd.daemon.lifecycle`).
+* **read**: the latest encoder and gyro values of every axis, with their age (a one-turn
+  encoder of a continuous axis unwrapped). Then the watchdogs: no new reading for
+  ``loop.stale_after_s`` worth of cycles that the loop actually ran latches
+  ``stale_encoder``/``stale_gyro`` (a freeze of the whole machine is not counted), likewise
+  driver feedback; link errors, CAN error frames and bus-off; the driver's fault bits and its
+  current, voltage and temperature; gyro against encoder. Every fault switches the axis's
+  output off (:mod:`turretd.daemon.faults` lists them).
 * **update**: each enabled axis's reference generator (moves, jogs, stops under rate and
-  acceleration limits) and controller.
+  acceleration limits), the motion checks (position limits, overspeed, following error),
+  and the controller.
 * **write**: one command frame per axis; host heartbeat at its rate; in lock-step the SYNC
   that advances the simulator. Then, at the cycle boundary, at most one command from the
   API is applied and answered, and the cycle's telemetry record goes into the ring.
@@ -35,7 +38,9 @@ from turretd.errors import TurretdError
 from turretd.metrics import step_metrics
 
 from . import commands as C
-from .lifecycle import ENABLED, FAULT, STATE_CODES, Lifecycle
+from .faults import DRIVER_BITS, TURRET_FAULTS, driver_fault_code
+from .guards import AxisGuard, LeakyBucket, nearest_equivalent, stale_cycles, unwrap
+from .lifecycle import ENABLED, ESTOP, FAULT, STATE_CODES, Lifecycle
 from .profile import StepProfile
 from .stats import percentiles_us
 from .timing import DeadlineTimer
@@ -44,6 +49,7 @@ HOST_STATE_RUNNING = 1
 HOST_STATE_STOPPING = 2
 REST_TIMEOUT_S = 3.0   # at shutdown: at most this long to bring the axes to rest
 MODE_CODES = {"hold": 0, "move": 1, "jog": 2, "step": 3}
+SLOW_CHECK_EVERY = 10   # link-error and bus checks run every this many cycles
 
 
 @dataclass
@@ -58,6 +64,17 @@ class AxisRuntime:
     choice: ControllerChoice
     lifecycle: Lifecycle = field(default_factory=Lifecycle)
     stepping: bool = False
+    guard: AxisGuard | None = None
+    buckets: tuple = ()          # link-error leaky buckets: encoder, gyro, feedback
+    position: float = 0.0        # the encoder's reading, unwrapped on a continuous axis
+    fb_seen: float | None = None
+    fb_quiet: int = 0
+    gyro_angle: float = 0.0      # the gyro integrated over the current check window [rad]
+    window_from: float = 0.0     # the encoder position at the start of that window
+    window_ticks: int = 0        # device ticks in the window, by the encoder's counter
+    enc_counter: int = 0
+    gyro_counter: int = 0
+    last_mismatch: float = 0.0
 
     @property
     def enabled(self) -> bool:
@@ -138,6 +155,9 @@ class Daemon:
             mode = MODE_VOLTAGE if ctl.command_kind == "voltage" else MODE_CURRENT
             rt = AxisRuntime(name, k, axis_cfg, dev, ctl, mode, None, choice)
             rt.generator = ReferenceGenerator(0.0, rt.rate_limit, axis_cfg.limits.accel_max_rad_s2)
+            rt.guard = AxisGuard(axis_cfg, rt.rate_limit, mode == MODE_CURRENT)
+            lp = cfg.loop
+            rt.buckets = tuple(LeakyBucket(lp.link_errors_max, lp.link_errors_window_s) for _ in range(3))
             self.axes.append(rt)
         self.by_name = {a.name: a for a in self.axes}
         self.profile = StepProfile(cfg.profile, [a.name for a in self.axes])
@@ -158,7 +178,14 @@ class Daemon:
         self.max_age_s = [0.0] * (2 * len(self.axes))  # worst encoder, gyro age seen per axis
         self._seen = [None] * (2 * len(self.axes))     # timestamp of the last reading used
         self._quiet = [0] * (2 * len(self.axes))       # cycles since a new reading
-        self._stale_cycles = max(1, int(round(cfg.loop.stale_after_s * cfg.loop.rate_hz)))
+        self.max_quiet = [0] * (3 * len(self.axes))    # worst of those: encoder, gyro, feedback per axis
+        self.max_overrun_level = 0.0
+        self._stale_cycles = stale_cycles(cfg.loop.stale_after_s, cfg.loop)
+        self._fb_stale_cycles = stale_cycles(cfg.loop.feedback_stale_after_s, cfg.loop)
+        self._can_bucket = LeakyBucket(cfg.loop.link_errors_max, cfg.loop.link_errors_window_s)
+        self._overrun_bucket = LeakyBucket(cfg.loop.overrun_max_cycles, 1.0)
+        self._slow_dt = 0.0
+        self.device_period_s = self.turret.period_s   # the sensors sample once per device tick
 
     # -- start-up ------------------------------------------------------------------------
     def start(self) -> None:
@@ -189,7 +216,9 @@ class Daemon:
             self._heartbeat(self.clock(), HOST_STATE_RUNNING)
         for ax in self.axes:
             ax.lifecycle.sensors_live()
-            ax.generator.hold(ax.devices.encoder.latest[0])
+            ax.position = ax.window_from = ax.devices.encoder.latest[0]
+            ax.enc_counter, ax.gyro_counter = ax.devices.encoder.latest[2], ax.devices.gyro.latest[2]
+            ax.generator.hold(ax.position)
             self._event("state", ax.name, None, "sensors live: idle")
 
     def _heartbeat(self, now: float, state: int) -> None:
@@ -200,8 +229,16 @@ class Daemon:
     def _event(self, kind: str, axis: str | None, code: str | None, message: str) -> None:
         self.port.event({"t_s": self.t_now, "kind": kind, "axis": axis, "code": code, "message": message})
 
-    def _latch(self, ax: AxisRuntime, code: str, reason: str) -> None:
-        """Latch a fault on ``ax``, stamped with the loop's time (as events are)."""
+    def _latch(self, ax: AxisRuntime | None, code: str, reason: str) -> None:
+        """Latch a fault on ``ax`` (every axis for a turret fault, or for ``ax`` None),
+        stamped with the loop's time (as events are)."""
+        if ax is None or code in TURRET_FAULTS:
+            for a in self.axes:
+                self._latch_one(a, code, reason)
+        else:
+            self._latch_one(ax, code, reason)
+
+    def _latch_one(self, ax: AxisRuntime, code: str, reason: str) -> None:
         t = self.t_now
         if ax.lifecycle.latch(code, reason, t):
             ax.stepping = False
@@ -213,8 +250,8 @@ class Daemon:
         refusal = ax.lifecycle.enable()
         if refusal:
             return refusal
-        enc = ax.devices.encoder.latest
-        ax.generator.hold(enc[0] if enc else 0.0)
+        ax.generator.hold(ax.position)
+        ax.guard.allowance = 0.0
         ax.controller.reset()
         self._event("state", ax.name, None, "enabled")
         return None
@@ -227,6 +264,8 @@ class Daemon:
             self._event("state", ax.name, None, "disabled")
 
     def enable_all(self) -> None:
+        self._next_hb = 0.0
+        self._heartbeat(self.clock(), HOST_STATE_RUNNING)  # the driver must hear a live host first
         for ax in self.axes:
             ax.lifecycle.sensors_live()
             self._enable(ax)
@@ -262,7 +301,7 @@ class Daemon:
             enc, gyro = entry[1].latest, entry[2].latest
             if enc is None or gyro is None:
                 self._latch(ax, "no_readings", "no sensor readings")
-                reads.append((0.0, 0.0))
+                reads.append((ax.position, 0.0))
                 continue
             # Staleness counts the cycles this loop ran without a new reading, so a freeze of
             # the whole machine (the loop stalls too, and skips its missed cycles) is not a
@@ -276,13 +315,27 @@ class Daemon:
                 age = now - reading[1]
                 if age > ages[j]:
                     ages[j] = age
-                if quiet[j] > limit:
+                if quiet[j] > self.max_quiet[j + k]:
+                    self.max_quiet[j + k] = quiet[j]
+                if quiet[j] >= limit:
                     self._latch(ax, f"stale_{name}", f"stale {name}: no new reading for {quiet[j]} cycles "
                                                      f"({1e3 * age:.1f} ms)")
-            fb = entry[10].latest
-            if fb is not None and fb[3] and ax.lifecycle.state == ENABLED:
-                self._latch(ax, "driver_fault", f"driver reports fault bits {fb[3]:#04x}")
-            reads.append((enc[0], gyro[0]))
+            pos = unwrap(ax.position, enc[0]) if ax.config.limits.continuous else enc[0]
+            ax.position = pos
+            # Gyro against encoder, by the devices' sample counters (not the loop's timing):
+            # each gyro sample stands for the ticks since the previous one.
+            if quiet[2 * k + 1] == 0:
+                ax.gyro_angle += gyro[0] * ((gyro[2] - ax.gyro_counter) & 0xFF) * self.device_period_s
+                ax.gyro_counter = gyro[2]
+            if quiet[2 * k] == 0:
+                ax.window_ticks += (enc[2] - ax.enc_counter) & 0xFF
+                ax.enc_counter = enc[2]
+            self._check_feedback(ax, entry[10].latest)
+            reads.append((pos, gyro[0]))
+        self._slow_dt += dt
+        if self.cycles % SLOW_CHECK_EVERY == 0:
+            self._slow_checks(self._slow_dt)
+            self._slow_dt = 0.0
         t1 = pc()
         profile = self.profile
         outs = []
@@ -294,8 +347,14 @@ class Daemon:
                     target = profile.due(ax.name, t_profile)
                     if target is not None:
                         gen.hold(target)  # a profile move is a step of the reference
+                        ax.guard.stepped(target - pos)
                 ref = gen.update(dt)
-                u = ax.controller.update(ref, pos, rate, dt)
+                tripped = ax.guard.motion(ref, pos, rate)
+                if tripped is not None:
+                    self._latch(ax, *tripped)
+                    ref, u = pos, 0.0
+                else:
+                    u = ax.controller.update(ref, pos, rate, dt)
             else:
                 ref, u = pos, 0.0
             outs.append((ref, u))
@@ -304,11 +363,11 @@ class Daemon:
                   for entry, (_, u) in zip(plan, outs)]
         t3 = pc()
         port = self.port
+        self._heartbeat(now, HOST_STATE_RUNNING)  # first: a driver must never hear a command from a stale host
         for entry, frame in zip(plan, frames):
             link = entry[4]
             if link.transmit(frame):
                 port.push_frame(now, 1, link.frame_id, frame)
-        self._heartbeat(now, HOST_STATE_RUNNING)
         t4 = pc()
         tr = self.trace
         n = tr.n
@@ -332,6 +391,67 @@ class Daemon:
             except Exception as err:  # a command must never take the loop down
                 reply = C.refuse(f"internal error: {type(err).__name__}: {err}")
             port.reply(req_id, reply)
+
+    def _check_feedback(self, ax: AxisRuntime, fb) -> None:
+        """Driver feedback: staleness, fault bits (while enabled), current, voltage, temperature."""
+        if fb is None or fb[4] == ax.fb_seen:
+            ax.fb_quiet += 1
+            j = 3 * ax.index + 2
+            if ax.fb_quiet > self.max_quiet[j] and fb is not None:
+                self.max_quiet[j] = ax.fb_quiet
+            if ax.fb_quiet >= self._fb_stale_cycles:
+                self._latch(ax, "stale_feedback", f"stale driver feedback: none for {ax.fb_quiet} cycles")
+            return
+        ax.fb_seen, ax.fb_quiet = fb[4], 0
+        if fb[3] and ax.lifecycle.state == ENABLED:
+            self._latch(ax, driver_fault_code(fb[3]), f"driver reports fault bits {fb[3]:#04x} "
+                        f"({', '.join(c for k, c in enumerate(DRIVER_BITS) if fb[3] & (1 << k))})")
+        tripped = ax.guard.feedback(fb[0], fb[1], fb[2])
+        if tripped is not None:
+            self._latch(ax, *tripped)
+
+    def _slow_checks(self, dt: float) -> None:
+        """Every SLOW_CHECK_EVERY cycles: link errors per stream, CAN error frames, bus-off."""
+        for ax in self.axes:
+            d = ax.devices
+            for bucket, (name, link) in zip(ax.buckets, (("encoder", d.encoder), ("gyro", d.gyro),
+                                                          ("feedback", d.feedback))):
+                h = link.health
+                if bucket.feed_total(h.crc_errors + h.length_errors + h.counter_gaps, dt):
+                    self._latch(ax, "link_errors", f"{name}: {h.crc_errors} CRC, {h.length_errors} length, "
+                                                   f"{h.counter_gaps} counter-gap errors so far, more than "
+                                                   f"{bucket.capacity:g} within "
+                                                   f"{self.cfg.loop.link_errors_window_s:g} s")
+        lp = self.cfg.loop
+        for ax in self.axes:
+            # Gyro against encoder over a window: their difference is the gyro's error plus the
+            # deck's rate (the gyro is inertial, the encoder relative to the deck). Integrated,
+            # not differentiated, so the sampling of either stream does not matter.
+            window_s = ax.window_ticks * self.device_period_s
+            if window_s >= lp.rate_check_window_s:
+                mismatch = (ax.gyro_angle - (ax.position - ax.window_from)) / window_s
+                if abs(mismatch) > lp.rate_mismatch_max_rad_s:
+                    self._latch(ax, "sensor_mismatch", f"gyro and encoder disagree by {mismatch:.3f} rad/s over "
+                                                       f"{1e3 * window_s:.0f} ms")
+                ax.last_mismatch = mismatch
+                ax.gyro_angle, ax.window_from, ax.window_ticks = 0.0, ax.position, 0
+        st = self.transport.stats
+        if st.bus_off:
+            self._latch(None, "bus_off", f"{self.transport.name}: the CAN controller is bus-off")
+        if self._can_bucket.feed_total(st.error_frames, dt):
+            self._latch(None, "can_errors", f"{self.transport.name}: {st.error_frames} CAN error frames, more "
+                                            f"than {self.cfg.loop.link_errors_max} within "
+                                            f"{self.cfg.loop.link_errors_window_s:g} s")
+
+    def note_missed(self, missed: int, dt: float) -> None:
+        """Missed cycles (real time): beyond the overrun budget is a turret fault."""
+        self.missed_cycles += missed
+        tripped = self._overrun_bucket.add(missed, dt)
+        self.max_overrun_level = max(self.max_overrun_level, self._overrun_bucket.level)
+        if tripped:
+            self._latch(None, "loop_overrun", f"{self._overrun_bucket.level:.0f} cycles missed within about "
+                                              f"1 s (budget {self.cfg.loop.overrun_max_cycles}; "
+                                              f"{missed} at the last wake-up)")
 
     def _telemetry(self, t: float, reads, outs) -> None:
         values = [t, float(self.cycles), self._last_lateness_ns / 1e3, self._last_compute_ns / 1e3,
@@ -371,6 +491,9 @@ class Daemon:
         if verb == "faults":
             return {"ok": True, "faults": self.faults,
                     "latched": {a.name: a.lifecycle.fault.as_dict() for a in self.axes if a.lifecycle.fault}}
+        if verb == "estop":
+            self._latch(None, "estop", "emergency stop commanded")
+            return {"ok": True, "state": ESTOP}
         names = [a.name for a in self.axes] if getattr(cmd, "axis", "") is None else [cmd.axis]
         try:
             targets = [self._axis(n) for n in names]
@@ -390,7 +513,7 @@ class Daemon:
         if verb == "clear_faults":
             cleared = []
             for ax in targets:
-                if ax.lifecycle.state != FAULT:
+                if ax.lifecycle.state not in (FAULT, ESTOP):
                     continue
                 refusal = ax.lifecycle.clear(self._fault_cause(ax))
                 if refusal:
@@ -408,6 +531,8 @@ class Daemon:
         if verb == "move":
             target = cmd.position_rad + (ax.generator.target if cmd.relative and ax.generator.mode == MOVE
                                          else ax.generator.position if cmd.relative else 0.0)
+            if ax.config.limits.continuous and not cmd.relative:
+                target = nearest_equivalent(ax.generator.position, cmd.position_rad)  # the short way
             refusal = self._in_limits(ax, target)
             if cmd.rate_rad_s is not None and not 0 < cmd.rate_rad_s <= ax.rate_limit:
                 refusal = refusal or f"rate {cmd.rate_rad_s:g} rad/s outside (0, {ax.rate_limit:g}]"
@@ -437,6 +562,7 @@ class Daemon:
             if refusal:
                 return C.refuse(refusal)
             ax.generator.hold(target)
+            ax.guard.stepped(target - ax.position)
             ax.stepping = True
             return {"ok": True, "t_start_s": self.t_now, "from_rad": start, "to_rad": target,
                     "duration_s": cmd.duration_s, "settling_band": cmd.settling_band}
@@ -467,8 +593,24 @@ class Daemon:
             return "the encoder is still silent"
         if f.code in ("stale_gyro", "no_readings") and (gyro is None or now - gyro[1] > stale):
             return "the gyro is still silent"
-        if f.code == "driver_fault" and fb is not None and fb[3]:
-            return f"the driver still reports fault bits {fb[3]:#04x}"
+        if f.code == "stale_feedback" and (fb is None or now - fb[4] > self.cfg.loop.feedback_stale_after_s):
+            return "the driver's feedback is still silent"
+        if f.code.startswith("driver_") and (fb is None or fb[3]):
+            return f"the driver still reports fault bits {fb[3]:#04x}" if fb else "no driver feedback"
+        if f.code in ("overcurrent", "bus_voltage", "overtemperature") and fb is not None:
+            tripped = ax.guard.feedback(fb[0], fb[1], fb[2])
+            if tripped is not None:
+                return tripped[1]
+        if f.code == "overspeed" and gyro is not None and abs(gyro[0]) > ax.guard.overspeed:
+            return f"the axis still turns at {gyro[0]:.3f} rad/s"
+        if f.code == "link_errors" and not all(b.calm for b in ax.buckets):
+            return "the link still has errors"
+        if f.code == "can_errors" and not self._can_bucket.calm:
+            return "CAN error frames still arrive"
+        if f.code == "bus_off" and self.transport.stats.bus_off:
+            return "the CAN controller has not restarted"
+        if f.code == "bus_off" and (enc is None or gyro is None or now - enc[1] > stale or now - gyro[1] > stale):
+            return "no fresh readings since the bus restarted"
         return None
 
     def _gains(self, ax: AxisRuntime) -> dict:
@@ -482,7 +624,7 @@ class Daemon:
         for ax in self.axes:
             enc, gyro = ax.devices.encoder.latest, ax.devices.gyro.latest
             gen = ax.generator
-            pos = enc[0] if enc else None
+            pos = ax.position if enc else None
             settled = (ax.lifecycle.state == ENABLED and gen.mode == HOLD and pos is not None
                        and abs(gen.position - pos) <= ax.config.limits.settle_band_rad)
             axes[ax.name] = {
@@ -522,8 +664,8 @@ class Daemon:
         rest_until = None
         while True:
             wake = timer.wait()
-            self.missed_cycles += wake.missed
             dt = (wake.woke_ns - prev) / 1e9
+            self.note_missed(wake.missed, dt)
             prev = wake.woke_ns
             t = wake.index * self.period_s
             if rest_until is None and self._done(t, stop):
@@ -576,8 +718,10 @@ class Daemon:
         for ax in self.axes:
             s = {k: np.frombuffer(v, dtype=float)[:n] for k, v in tr.signals[ax.name].items()}
             moves = self.profile.moves[ax.name]
+            q = self.max_quiet[3 * ax.index: 3 * ax.index + 3]
             axis_out = {"fault": ax.fault, "max_age_s": {"encoder": self.max_age_s[2 * ax.index],
-                                                         "gyro": self.max_age_s[2 * ax.index + 1]}, "links": {
+                                                         "gyro": self.max_age_s[2 * ax.index + 1]},
+                        "max_quiet_cycles": {"encoder": q[0], "gyro": q[1], "feedback": q[2]}, "links": {
                 "encoder": ax.devices.encoder.health.as_dict(), "gyro": ax.devices.gyro.health.as_dict(),
                 "feedback": ax.devices.feedback.health.as_dict()}, "commands_refused": ax.devices.command.refused}
             if moves:
@@ -594,7 +738,7 @@ class Daemon:
             out["axes"][ax.name] = axis_out
         lat = np.frombuffer(tr.lateness_ns, dtype=np.int64)[:n]
         out["loop"] = {"rate_hz": self.cfg.loop.rate_hz, "lateness_us": percentiles_us(lat),
-                       "missed_cycles": self.missed_cycles}
+                       "missed_cycles": self.missed_cycles, "max_overrun_level": self.max_overrun_level}
         out["compute_us"] = percentiles_us(np.frombuffer(tr.stage_ns["total"], dtype=np.int64)[:n])
         out["stages_us"] = {k: percentiles_us(np.frombuffer(v, dtype=np.int64)[:n])
                             for k, v in tr.stage_ns.items() if k != "total"}

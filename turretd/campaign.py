@@ -1,0 +1,323 @@
+"""The fault campaign: every kind of injected fault against a moving turret, one at a time.
+
+Each scenario runs the real daemon (:class:`turretd.daemon.loop.Daemon`, its drivers, its
+watchdogs) against the real simulator devices (:class:`plantsim.devices.SimulatedTurret`,
+their frames, their fault injection) on an in-memory bus, co-simulated tick by tick in
+simulated time: deterministic, and far faster than real time. Both axes are moving when the
+fault is injected at ``T_INJECT``. The daemon's fault events go to an MCAP file through
+the same :class:`turretd.telemetry.recording.Recorder` the telemetry process uses, and the
+file is read back.
+
+Per scenario the result says what was expected (a fault, or a disturbance that must be
+counted and ridden through), whether that happened, how long detection took in simulated
+time, what the daemon latched, whether every affected driver's output was off from one
+cycle after detection to the end (``motor_safe``), where the axis came to rest, and whether
+the recording shows the fault. Where the issue sets a bound (stale sensor: its age plus one
+cycle; the driver after the daemon dies or freezes: the host timeout plus one cycle) the
+result has ``bound_ms`` and ``within_bound``.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from dataclasses import dataclass, field
+
+import msgspec
+
+from drivers.transports.base import Transport
+from plantsim.devices import SimulatedTurret
+from turretd.config.schema import HilConfig, InjectionConfig, LoopConfig, ProfileConfig, SimConfig
+from turretd.daemon import commands as C
+from turretd.daemon.loop import Daemon, NullPort
+from turretd.telemetry.records import Event
+from turretd.telemetry.recording import Recorder, iter_messages
+
+T_INJECT = 1.5          # s of simulated time: both axes are in the middle of a move
+T_AFTER = 2.5           # s simulated after the injection
+AZ_MOVE_RAD, AZ_RATE = 3.0, 1.0     # relative move of the azimuth at this rate
+EL_TARGET, EL_RATE = 1.2, 0.5
+
+
+class _End(Transport):
+    """One end of an in-memory bus: frames wait in the peer's inbox until :meth:`pump`."""
+
+    name = "memory"
+
+    def __init__(self):
+        super().__init__()
+        self.peer: _End | None = None
+        self.inbox: list = []
+
+    def start(self, on_frame) -> None:
+        self._on_frame = on_frame
+
+    def _write(self, frame_id: int, data: bytes) -> None:
+        self.peer.inbox.append((frame_id, bytes(data)))
+
+    def send_error(self, flags: int) -> bool:
+        self.peer.inbox.append((None, flags))
+        return True
+
+    def pump(self, t: float) -> None:
+        frames, self.inbox = self.inbox, []
+        for frame_id, data in frames:
+            if frame_id is None:
+                self._on_error_frame(data)
+                continue
+            self.stats.rx += 1
+            self._on_frame(t, frame_id, data)
+
+    def close(self) -> None:
+        pass
+
+
+def bus_pair() -> tuple[_End, _End]:
+    a, b = _End(), _End()
+    a.peer, b.peer = b, a
+    return a, b
+
+
+class _RecordingPort(NullPort):
+    """Events to an MCAP file, as the telemetry process records them."""
+
+    def __init__(self, recorder: Recorder, clock):
+        self.recorder, self.clock = recorder, clock
+
+    def event(self, event: dict) -> None:
+        self.recorder.write("/turret/events", Event(**event), int(self.clock() * 1e9))
+
+
+@dataclass
+class Scenario:
+    name: str
+    injection: InjectionConfig | None = None
+    expect: str = "fault"             # "fault", or "counted": ridden through, only counted
+    daemon: str | None = None         # "death" or "freeze" of the daemon itself
+    freeze_s: float = 0.0
+    command: object | None = None     # a command instead of an injection
+    bound: str | None = None          # "stale", "feedback", "host_timeout"
+    driver_alone: bool = False        # the driver cannot hear the host: only its watchdog acts
+    axes: tuple[str, ...] = field(default_factory=tuple)  # the axes it concerns (all if empty)
+
+
+def _inj(kind, axis="az", device=None, **kw) -> InjectionConfig:
+    return InjectionConfig(kind=kind, at_s=T_INJECT, axis=axis, device=device, **kw)
+
+
+def scenarios() -> list[Scenario]:
+    S = Scenario
+    return [
+        S("drop one encoder frame", _inj("burst", device="encoder", frames=1), expect="counted"),
+        S("drop a burst of 5 gyro frames", _inj("burst", device="gyro", frames=5), expect="counted"),
+        S("drop 30 % of encoder frames", _inj("drop", device="encoder", probability=0.3, duration_s=1.0)),
+        S("encoder silent", _inj("silence", device="encoder"), bound="stale"),
+        S("gyro silent", _inj("silence", device="gyro"), bound="stale"),
+        S("driver feedback silent", _inj("silence", device="driver"), bound="feedback"),
+        S("encoder frames 80 ms late", _inj("delay", device="encoder", delay_s=0.08, duration_s=0.5), bound="stale"),
+        S("encoder CRC errors", _inj("corrupt_crc", device="encoder", duration_s=0.2)),
+        S("gyro frames of 7 bytes", _inj("corrupt_length", device="gyro", duration_s=0.2)),
+        S("encoder counter skips", _inj("corrupt_counter", device="encoder", duration_s=0.2)),
+        S("corrupted commands to the driver", _inj("corrupt_crc", device="driver", duration_s=0.2)),
+        S("encoder stuck", _inj("stuck", device="encoder")),
+        S("gyro stuck", _inj("stuck", device="gyro")),
+        S("encoder jumps 0.2 rad", _inj("encoder_jump", device="encoder", magnitude=0.2)),
+        S("elevation encoder jumps past its limit", _inj("encoder_jump", axis="el", device="encoder", magnitude=1.0)),
+        S("gyro bias step 1 rad/s", _inj("gyro_bias", device="gyro", magnitude=1.0)),
+        S("driver over-current", _inj("driver_overcurrent", device="driver", magnitude=31.0)),
+        S("driver over-temperature", _inj("driver_overtemp", device="driver", magnitude=100.0)),
+        S("driver bus voltage sag", _inj("driver_bus_voltage", device="driver", magnitude=12.0)),
+        S("CAN bus-off for 200 ms", _inj("bus_off", axis=None, duration_s=0.2), driver_alone=True),
+        S("encoder dies", _inj("death", device="encoder"), bound="stale"),
+        S("gyro dies", _inj("death", device="gyro"), bound="stale"),
+        S("driver dies", _inj("death", device="driver"), bound="feedback"),
+        S("encoder freezes 200 ms", _inj("freeze", device="encoder", duration_s=0.2), bound="stale"),
+        S("driver freezes 500 ms", _inj("freeze", device="driver", duration_s=0.5), bound="feedback",
+          driver_alone=True),
+        S("daemon dies", daemon="death", bound="host_timeout", driver_alone=True),
+        S("daemon freezes 500 ms", daemon="freeze", freeze_s=0.5, bound="host_timeout", driver_alone=True),
+        S("emergency stop", command=C.Estop()),
+    ]
+
+
+def _config(base: HilConfig, injection: InjectionConfig | None) -> HilConfig:
+    sim = msgspec.structs.replace(base.sim, faults=[injection] if injection else [], hub=None)
+    return msgspec.structs.replace(base, sim=sim, profile=ProfileConfig(), loop=msgspec.structs.replace(
+        base.loop, lockstep=False))
+
+
+def run_scenario(base: HilConfig, sc: Scenario, record_dir: str) -> dict:
+    cfg = _config(base, sc.injection)
+    P = cfg.turret.period_s
+    clock_t = [0.0]
+
+    def clock():
+        return clock_t[0]
+
+    sim_end, host_end = bus_pair()
+    sim = SimulatedTurret(cfg.turret, cfg.sim, sim_end, lockstep=True, clock=clock)
+    sim_end.start(sim.on_frame)
+    recorder = Recorder(record_dir, "".join(c if c.isalnum() else "_" for c in sc.name)[:40], {},
+                        clock=lambda: 1e9 + clock_t[0])
+    daemon = Daemon(cfg, host_end, clock=clock, port=_RecordingPort(recorder, clock), trace_s=1.0)
+    daemon.start()
+    names = [a.name for a in daemon.axes]
+    sim._send_readings(0)
+    host_end.pump(0.0)
+    daemon.wait_for_devices(1.0, lockstep=False)
+    sim_end.pump(0.0)
+    daemon.enable_all()
+    for cmd in (C.Move(axis="az", position_rad=AZ_MOVE_RAD, relative=True, rate_rad_s=AZ_RATE),
+                C.Move(axis="el", position_rad=EL_TARGET, rate_rad_s=EL_RATE)):
+        if cmd.axis in daemon.by_name:
+            reply = daemon.handle(cmd)
+            assert reply["ok"], reply
+    n_inject = int(round(T_INJECT / P))
+    n_end = n_inject + int(round(T_AFTER / P))
+    alive, frozen_until = True, -1
+    on_log: list[list[bool]] = []
+    pos_log: list[list[float]] = []
+    freeze_started = None
+    for k in range(1, n_end + 1):
+        t = k * P
+        clock_t[0] = t
+        sim.step(t)
+        sim._send_readings(k)
+        host_end.pump(t)
+        if k == n_inject:
+            if sc.daemon == "death":
+                alive = False
+            elif sc.daemon == "freeze":
+                frozen_until = k + int(round(sc.freeze_s / P))
+                freeze_started = t
+            elif sc.command is not None:
+                daemon.t_now = t
+                daemon.handle(sc.command)
+        if alive and k >= frozen_until:
+            if freeze_started is not None and k == frozen_until:
+                daemon.t_now = t
+                daemon.note_missed(frozen_until - n_inject, sc.freeze_s)
+                daemon.cycle(t, sc.freeze_s, t, int(sc.freeze_s * 1e9))
+            else:
+                daemon.cycle(t, P, t, 0)
+        sim_end.pump(t)
+        on_log.append([sim.driver_output_on(j) for j in range(len(names))])
+        pos_log.append([sim.plant.axes[j].position_rad for j in range(len(names))])
+    recorder.close()
+    recorded = _recorded_faults(recorder.files)
+    return _verdict(cfg, sc, daemon, sim, names, on_log, pos_log, n_inject, recorded)
+
+
+def _recorded_faults(files) -> set[str]:
+    codes = set()
+    for path in files:
+        for topic, _, _, _, _, data in iter_messages(path):
+            if topic == "/turret/events":
+                ev = msgspec.json.decode(data)
+                if ev.get("kind") == "fault":
+                    codes.add(ev.get("code"))
+    return codes
+
+
+def _verdict(cfg, sc, daemon, sim, names, on_log, pos_log, n_inject, recorded) -> dict:
+    P = cfg.turret.period_s
+    t_inj = n_inject * P
+    faults = [f for f in daemon.faults if f["t_s"] >= t_inj - 1e-9]
+    early = [f for f in daemon.faults if f["t_s"] < t_inj - 1e-9]
+    out = {"fault": sc.name, "expected": sc.expect}
+    if sc.daemon is not None:
+        # The driver must notice by itself: its watchdog trips on the silence.
+        trips = [d.tripped_at_s for d in sim.stats.drivers if d.tripped_at_s is not None]
+        detected = len(trips) == len(names)
+        t_det = max(trips) if detected else None
+        last_host = t_inj - P  # the daemon's last cycle before it died or froze
+        affected = list(range(len(names)))
+        out["detected_by"] = "driver watchdog" + (f"; daemon after resuming: {sorted({f['code'] for f in faults})}"
+                                                  if faults else "")
+        out["detection_ms"] = None if t_det is None else round(1e3 * (t_det - last_host), 3)
+    elif sc.expect == "counted":
+        h = daemon.by_name[sc.injection.axis].devices
+        link = {"encoder": h.encoder, "gyro": h.gyro, "driver": h.feedback}[sc.injection.device]
+        detected = (link.health.counter_gaps + link.health.errors) > 0 and not faults
+        out["detected_by"] = f"counted: {link.health.as_dict()}"
+        out["detection_ms"] = None
+        affected = []
+        t_det = None
+    else:
+        detected = bool(faults)
+        t_det = faults[0]["t_s"] if faults else None
+        out["detected_by"] = ", ".join(sorted({f"{f['code']} ({f['axis']})" for f in faults}))
+        out["detection_ms"] = None if t_det is None else round(1e3 * (t_det - t_inj), 3)
+        affected = sorted({names.index(f["axis"]) for f in faults})
+    out["detected"] = bool(detected) and not early
+    if early:
+        out["false_faults_before"] = early
+    # motor_safe: every affected driver's output off, and staying off to the end, within one
+    # cycle of detection; where the driver cannot hear the host (bus-off, a frozen driver, a
+    # dead or frozen daemon) within its own watchdog's timeout plus one cycle of the fault.
+    # A ridden-through disturbance must leave every axis under control (no fault, driven).
+    off_ms = {}
+    for j in affected:
+        last_on = max((k for k in range(n_inject, len(on_log)) if on_log[k][j]), default=n_inject - 1)
+        off_ms[names[j]] = round(1e3 * ((last_on + 2) * P - t_inj), 3)  # on_log[k] is tick k + 1
+    out["output_off_ms"] = off_ms
+    if sc.expect == "counted":
+        safe = all(all(row) for row in on_log[n_inject:])
+    elif t_det is None or not affected:
+        safe = False
+    elif sc.driver_alone:
+        limit = 1e3 * (cfg.sim.host_timeout_s + P)
+        safe = all(v <= limit + 1e-6 for v in off_ms.values())
+        out["output_off_bound_ms"] = round(limit, 3)
+    else:
+        limit = 1e3 * (t_det - t_inj + P)
+        safe = all(v <= limit + 1e-6 for v in off_ms.values())
+        out["output_off_bound_ms"] = round(limit, 3)
+    out["motor_safe"] = bool(safe)
+    out["action"] = ("rode through" if sc.expect == "counted" else
+                     "output off, brake on: " + ", ".join(names[j] for j in affected) if affected else "none")
+    end, at_det = pos_log[-1], pos_log[min(len(pos_log) - 1, int(t_det / P))] if t_det else pos_log[-1]
+    rates = [sim.plant.axes[j].rate_rad_s for j in range(len(names))]
+    out["rest_rad"] = {names[j]: round(end[j], 4) for j in range(len(names))}
+    out["moved_after_detection_rad"] = {names[j]: round(end[j] - at_det[j], 4) for j in affected}
+    out["at_rest"] = all(abs(rates[j]) < 1e-3 for j in affected) if affected else None
+    codes = {f["code"] for f in faults}
+    if sc.daemon == "death" or sc.expect == "counted":
+        out["recorded"] = None   # nothing to record: a dead daemon records nothing; a counted
+        # disturbance is in the link counters (status, telemetry), not an event
+    else:
+        out["recorded"] = bool(codes) and codes <= recorded
+    bound = _bound_ms(cfg, sc)
+    if bound is not None:
+        out["bound_ms"] = round(bound, 3)
+        out["within_bound"] = out["detection_ms"] is not None and out["detection_ms"] <= bound + 1e-6
+    return out
+
+
+def _bound_ms(cfg: HilConfig, sc: Scenario) -> float | None:
+    P = cfg.turret.period_s
+    if sc.bound == "stale":
+        return 1e3 * (cfg.loop.stale_after_s + P)
+    if sc.bound == "feedback":
+        return 1e3 * (cfg.loop.feedback_stale_after_s + P)
+    if sc.bound == "host_timeout":
+        return 1e3 * (cfg.sim.host_timeout_s + P)
+    return None
+
+
+def run_campaign(base: HilConfig, only: list[str] | None = None) -> dict:
+    results = []
+    with tempfile.TemporaryDirectory(prefix="turretd-campaign-") as rec:
+        for sc in scenarios():
+            if only and not any(o in sc.name for o in only):
+                continue
+            results.append(run_scenario(base, sc, rec))
+    return {"results": results,
+            "all_detected": all(r["detected"] for r in results),
+            "all_motor_safe": all(r["motor_safe"] for r in results),
+            "all_within_bound": all(r.get("within_bound", True) for r in results)}
+
+
+def default_base() -> HilConfig:
+    from turretd.config.load import load_turret
+    return HilConfig(turret=load_turret("geared-50kg"), loop=LoopConfig(), sim=SimConfig(hub=None))

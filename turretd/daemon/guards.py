@@ -1,0 +1,106 @@
+"""The checks the loop makes every cycle, as pure objects with their state inside.
+
+:class:`LeakyBucket` turns a stream of counted errors into a fault only when they come
+faster than a budget (single errors are counted, not faults). :class:`AxisGuard` holds one
+axis's resolved trip levels and checks motion and driver feedback against them; each check
+returns None or ``(code, reason)``. :func:`unwrap` makes a one-turn encoder continuous.
+"""
+
+from __future__ import annotations
+
+import math
+
+from turretd.config.schema import AxisConfig, LoopConfig
+
+TWO_PI = 2.0 * math.pi
+
+
+class LeakyBucket:
+    """Errors pour in, ``capacity`` drains per ``window_s``; over ``capacity`` trips."""
+
+    __slots__ = ("capacity", "drain_per_s", "level", "_last")
+
+    def __init__(self, capacity: float, window_s: float):
+        self.capacity = capacity
+        self.drain_per_s = capacity / window_s
+        self.level = 0.0
+        self._last = 0
+
+    def add(self, count: float, dt: float) -> bool:
+        """Add ``count`` new errors after ``dt`` seconds; True once over capacity."""
+        self.level = max(0.0, self.level - self.drain_per_s * dt) + count
+        return self.level > self.capacity
+
+    def feed_total(self, total: int, dt: float) -> bool:
+        """As :meth:`add`, from a running total (counters kept elsewhere)."""
+        new, self._last = total - self._last, total
+        return self.add(new, dt)
+
+    @property
+    def calm(self) -> bool:
+        return self.level <= self.capacity / 2
+
+
+def unwrap(previous: float, raw: float) -> float:
+    """The multi-turn angle nearest ``previous`` whose angle modulo 2π is ``raw``'s."""
+    return previous + math.remainder(raw - previous, TWO_PI)
+
+
+def nearest_equivalent(current: float, angle: float) -> float:
+    """On a continuous axis, where ``angle`` (any turn) is reached the short way from ``current``."""
+    return current + math.remainder(angle - current, TWO_PI)
+
+
+class AxisGuard:
+    """One axis's limits resolved to numbers (defaults derived from the plant)."""
+
+    __slots__ = ("pos_lo", "pos_hi", "following_max", "overspeed", "current_trip", "v_lo", "v_hi",
+                 "temp_max", "allowance")
+
+    def __init__(self, axis: AxisConfig, rate_limit: float, current_mode: bool):
+        lim = axis.limits
+        m = lim.position_margin_rad
+        self.pos_lo = -math.inf if lim.position_min_rad is None else lim.position_min_rad - m
+        self.pos_hi = math.inf if lim.position_max_rad is None else lim.position_max_rad + m
+        self.following_max = lim.following_error_max_rad
+        self.overspeed = lim.overspeed_rad_s or 1.5 * rate_limit
+        most = axis.driver.current_limit_a if current_mode else axis.driver.voltage_limit_v / axis.motor.resistance_ohm
+        self.current_trip = lim.current_trip_a or 1.5 * most
+        v = axis.driver.voltage_limit_v
+        self.v_lo = lim.bus_voltage_min_v or 0.75 * v
+        self.v_hi = lim.bus_voltage_max_v or 1.25 * v
+        self.temp_max = lim.temperature_max_c
+        self.allowance = 0.0
+
+    def stepped(self, error: float) -> None:
+        """The reference stepped (a step test): allow this following error, shrinking as it does."""
+        self.allowance = abs(error)
+
+    def motion(self, ref: float, pos: float, rate: float) -> tuple[str, str] | None:
+        """Checks of an enabled axis: position limits, overspeed, following error."""
+        if pos < self.pos_lo or pos > self.pos_hi:
+            return "position_limit", f"position {pos:.4f} rad outside [{self.pos_lo:.4f}, {self.pos_hi:.4f}] rad"
+        if abs(rate) > self.overspeed:
+            return "overspeed", f"rate {rate:.3f} rad/s beyond {self.overspeed:.3f} rad/s"
+        err = ref - pos
+        e = abs(err)
+        if e < self.allowance:
+            self.allowance = e    # after a step, the allowance follows the error down, never up
+        if e > self.following_max + self.allowance:
+            return "following_error", (f"following error {err:.4f} rad beyond {self.following_max:g} rad"
+                                       + (f" + {self.allowance:.4f} rad of a step" if self.allowance else ""))
+        return None
+
+    def feedback(self, current: float, voltage: float, temperature: float) -> tuple[str, str] | None:
+        """Checks of a driver feedback frame."""
+        if abs(current) > self.current_trip:
+            return "overcurrent", f"driver current {current:.2f} A beyond {self.current_trip:.2f} A"
+        if not self.v_lo <= voltage <= self.v_hi:
+            return "bus_voltage", f"bus voltage {voltage:.1f} V outside [{self.v_lo:.1f}, {self.v_hi:.1f}] V"
+        if temperature > self.temp_max:
+            return "overtemperature", f"driver at {temperature:.0f} °C, above {self.temp_max:g} °C"
+        return None
+
+
+def stale_cycles(seconds: float, loop: LoopConfig) -> int:
+    return max(1, int(round(seconds * loop.rate_hz)))
