@@ -24,6 +24,7 @@ class LinkHealth:
     length_errors: int = 0
     counter_gaps: int = 0   # frames missing between two received ones
     repeats: int = 0        # frames received twice (same counter)
+    late: int = 0           # frames older than one already received (out of order): dropped
 
     @property
     def errors(self) -> int:
@@ -32,7 +33,7 @@ class LinkHealth:
     def as_dict(self) -> dict:
         return {"frames": self.frames, "crc_errors": self.crc_errors,
                 "length_errors": self.length_errors, "counter_gaps": self.counter_gaps,
-                "repeats": self.repeats}
+                "repeats": self.repeats, "late": self.late}
 
 
 class _Receiver:
@@ -59,6 +60,9 @@ class _Receiver:
             gap = (counter - last - 1) & 0xFF
             if gap == 0xFF:
                 self.health.repeats += 1
+            elif gap >= 0x80:  # behind the newest one: a late frame, never newer data
+                self.health.late += 1
+                return None, 0
             else:
                 self.health.counter_gaps += gap
         self._last_counter = counter

@@ -80,7 +80,7 @@ def test_live_commands_without_a_daemon_fail_clearly():
     for args in (["step", "--axis", "az", "--endpoint", "tcp/127.0.0.1:9"], ["status", "--endpoint", "tcp/127.0.0.1:9"]):
         res = CliRunner().invoke(cli, args)
         assert res.exit_code == 2
-        assert "cannot reach a daemon at tcp/127.0.0.1:9" in res.output and "is `turretd run` up?" in res.output
+        assert "cannot reach a daemon at tcp/127.0.0.1:9" in res.output and "is `turretd run` up" in res.output
         assert ".rs:" not in res.output
 
 

@@ -11,10 +11,18 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
 class Client:
-    def __init__(self, endpoints: list[str] | None = None, name: str | None = None):
+    def __init__(self, endpoints: list[str] | None = None, name: str | None = None,
+                 user: str | None = None, password: str | None = None):
+        """``user``/``password``: credentials where the daemon requires them (default: the
+        environment's TURRETD_USER and TURRETD_PASSWORD)."""
+        import os
+
         import zenoh
         self.endpoints = endpoints or [DEFAULT_ENDPOINT]
-        cfg = zenoh_config([], self.endpoints, mode="client")
+        user = user or os.environ.get("TURRETD_USER")
+        password = password or os.environ.get("TURRETD_PASSWORD")
+        self.user = user
+        cfg = zenoh_config([], self.endpoints, mode="client", user=user, password=password)
         cfg.insert_json5("connect/timeout_ms", "2000")
         cfg.insert_json5("connect/exit_on_failure", "true")
         try:
@@ -22,7 +30,8 @@ class Client:
         except Exception as err:
             detail = str(err).split(" at /")[0]  # drop the Rust source location
             raise TurretdError(f"cannot reach a daemon at {', '.join(self.endpoints)} ({detail}); "
-                               f"is `turretd run` up?") from err
+                               f"is `turretd run` up, and does it require credentials "
+                               f"(TURRETD_USER, TURRETD_PASSWORD)?") from err
         self.name = name or self._discover()
 
     def _discover(self) -> str:
@@ -42,7 +51,9 @@ class Client:
             if reply.ok is not None:
                 return json.loads(reply.ok.payload.to_bytes())
             raise TurretdError(f"{verb}: error reply {reply.err.payload.to_bytes()!r}")
-        raise TurretdError(f"{verb}: no reply from turret {self.name!r} within {timeout:g} s")
+        raise TurretdError(f"{verb}: no reply from turret {self.name!r} within {timeout:g} s"
+                           + (f" (user {self.user!r} may not be allowed to {verb}: access control drops "
+                              f"what it denies)" if self.user else ""))
 
     def subscribe(self, key: str, callback):
         return self.session.declare_subscriber(f"turret/{self.name}/{key}", callback)

@@ -18,15 +18,20 @@ from .options import ANGLE, DURATION
 
 
 def client_options(f):
+    f = click.option("--user", default=None, help="user name where the daemon requires credentials "
+                                                  "(default: $TURRETD_USER)")(f)
+    f = click.option("--password-file", type=click.Path(dir_okay=False, exists=True), default=None,
+                     help="file holding the password (default: $TURRETD_PASSWORD)")(f)
     f = click.option("--name", default=None, help="turret name (default: the one daemon that is alive)")(f)
     f = click.option("--endpoint", "endpoints", multiple=True,
                      help="daemon's Zenoh endpoint (default tcp/127.0.0.1:7447)")(f)
     return f
 
 
-def _client(endpoints, name):
+def _client(endpoints, name, user=None, password_file=None):
     from ..client import Client
-    return Client(list(endpoints) or None, name)
+    password = open(password_file).read().strip() if password_file else None
+    return Client(list(endpoints) or None, name, user=user, password=password)
 
 
 def _emit(reply: dict, as_json: bool, text: str | None = None) -> None:
@@ -62,9 +67,9 @@ def _command(name: str, help_: str):
         @client_options
         @click.option("--json", "as_json", is_flag=True, help="print the reply as JSON")
         @functools.wraps(f)
-        def wrapper(endpoints, name, as_json, **kw):
+        def wrapper(endpoints, name, user, password_file, as_json, **kw):
             try:
-                with _client(endpoints, name) as c:
+                with _client(endpoints, name, user, password_file) as c:
                     return f(c, as_json, **kw)
             except TurretdError as err:
                 click.echo(f"turretd: error: {err}", err=True)

@@ -100,3 +100,38 @@ def summary(result: dict) -> str:
         if ax["fault"]:
             lines.append(f"axis {name}: FAULT {ax['fault']}")
     return "\n".join(lines)
+
+
+KINDS = ("drop", "burst", "silence", "delay", "corrupt_crc", "corrupt_length", "corrupt_counter", "stuck",
+         "encoder_jump", "gyro_bias", "driver_overcurrent", "driver_overtemp", "driver_bus_voltage",
+         "bus_off", "death", "freeze")
+
+
+@click.command("inject")
+@click.option("--config", "config_path", type=click.Path(dir_okay=False), required=True,
+              help="the simulator's configuration (its sim.inject_listen endpoint)")
+@click.option("--kind", type=click.Choice(KINDS), required=True)
+@click.option("--axis", default=None, help="axis (default: every axis)")
+@click.option("--device", type=click.Choice(["encoder", "gyro", "driver"]), default=None,
+              help="device (default: every device of the axis)")
+@click.option("--duration", "duration_s", type=float, default=0.0, show_default=True,
+              help="seconds; 0 = until the simulator stops")
+@click.option("--frames", type=int, default=1, show_default=True, help="burst: frames dropped")
+@click.option("--probability", type=float, default=1.0, show_default=True, help="drop: chance per frame")
+@click.option("--delay", "delay_s", type=float, default=0.0, help="delay: seconds")
+@click.option("--magnitude", type=float, default=0.0, help="encoder_jump rad, gyro_bias rad/s, driver_* A/°C/V")
+def inject_cmd(config_path, kind, axis, device, duration_s, frames, probability, delay_s, magnitude):
+    """Inject a fault into a running simulator (`turretd sim` with sim.inject_listen set), now."""
+    from plantsim.inject_endpoint import send_injection
+    from ..errors import TurretdError
+    cfg = load_hil(config_path)
+    ep = cfg.sim.inject_listen
+    if ep is None:
+        raise TurretdError(f"{config_path}: sim.inject_listen is not set: the simulator takes no injections")
+    r = send_injection(ep.host, ep.port, {"kind": kind, "axis": axis, "device": device, "duration_s": duration_s,
+                                          "frames": frames, "probability": probability, "delay_s": delay_s,
+                                          "magnitude": magnitude})
+    if not r.get("ok"):
+        click.echo(f"refused: {r.get('reason')}", err=True)
+        sys.exit(1)
+    click.echo(f"injected {r['kind']} at simulator time {r['at_s']:.3f} s")

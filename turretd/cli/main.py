@@ -36,7 +36,7 @@ def _register() -> None:
     from .client import COMMANDS
     from .log import log_group
     from .demo import demo_cmd, soak_cmd
-    from .hil import run_cmd, sim_cmd
+    from .hil import inject_cmd, run_cmd, sim_cmd
     from .paper import paper_cmd
     from .presets import presets_cmd
     from .protocol import protocol_cmd
@@ -51,6 +51,7 @@ def _register() -> None:
     for c in COMMANDS:
         cli.add_command(c)
     cli.add_command(sim_cmd)
+    cli.add_command(inject_cmd)
     cli.add_command(run_cmd)
     cli.add_command(paper_cmd)
     cli.add_command(presets_cmd)

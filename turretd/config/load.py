@@ -39,7 +39,7 @@ def _key_path(message: str) -> tuple[str, str]:
     if not m:
         return "(root)", message
     path = m.group(1).lstrip(".")
-    path = re.sub(r"\[\"?([^\]\"]+)\"?\]", r".\1", path).lstrip(".") or "(root)"
+    path = re.sub(r"\[\"([^\]\"]+)\"\]", r".\1", path).lstrip(".") or "(root)"  # keys dotted, [n] kept
     reason = message[: m.start()].rstrip(" -")
     return path, reason
 
@@ -155,6 +155,9 @@ def _check_loopback(cfg, source: str) -> None:
     from .schema import LOOPBACK_HOSTS
     if cfg.allow_non_loopback:
         return
+    if cfg.sim.inject_listen is not None and cfg.sim.inject_listen.host not in LOOPBACK_HOSTS:
+        raise ConfigError("sim.inject_listen.host", f"{cfg.sim.inject_listen.host!r} is not a loopback address",
+                          source)
     if cfg.sim.hub is not None and cfg.sim.hub.host not in LOOPBACK_HOSTS:
         raise ConfigError("sim.hub.host", f"{cfg.sim.hub.host!r} is not a loopback address; "
                                           f"set allow_non_loopback = true to serve beyond this machine", source)
@@ -240,12 +243,49 @@ def load_hil(path: str | Path, environ: dict | None = None):
         if link not in raw.serial:
             raise ConfigError(f"device_links.{key}", f"no serial link {link!r}; defined: "
                                                      f"{', '.join(raw.serial) or 'none'}", src)
+    for k, inj in enumerate(raw.sim.faults):
+        if inj.axis is not None and inj.axis not in turret.axes:
+            raise ConfigError(f"sim.faults[{k}].axis", f"{inj.axis!r} is not an axis of turret {turret.name!r} "
+                                                      f"({', '.join(turret.axes)})", src)
     for name, link in raw.serial.items():
         if link.sim_listen is not None and link.sim_listen.host not in LOOPBACK_HOSTS and not raw.allow_non_loopback:
             raise ConfigError(f"serial.{name}.sim_listen.host", f"{link.sim_listen.host!r} is not a loopback address", src)
     _check_loopback(raw, src)
     check_endpoints(raw, src)
+    raw = _check_access(raw, Path(path).parent, src)
     return msgspec.structs.replace(raw, turret=turret)
+
+
+def _check_access(cfg, base: Path, source: str):
+    """The users file exists and names every operator and observer; the roles do not
+    overlap. Returns ``cfg`` with the users file's path made absolute."""
+    a = cfg.zenoh.access
+    if a is None:
+        return cfg
+    users_path = Path(a.users_file) if Path(a.users_file).is_absolute() else base / a.users_file
+    try:
+        lines = users_path.read_text().splitlines()
+    except OSError as err:
+        raise ConfigError("zenoh.access.users_file", f"cannot read {users_path}: {err.strerror}", source) from None
+    users = set()
+    for k, line in enumerate(lines, 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        user, sep, password = line.partition(":")
+        if not sep or not user or not password:
+            raise ConfigError("zenoh.access.users_file", f"{users_path} line {k}: expected user:password", source)
+        users.add(user)
+    for role in ("operators", "observers"):
+        for k, name in enumerate(getattr(a, role)):
+            if name not in users:
+                raise ConfigError(f"zenoh.access.{role}[{k}]", f"{name!r} is not in {users_path}", source)
+    both = set(a.operators) & set(a.observers)
+    if both:
+        raise ConfigError("zenoh.access.observers", f"{', '.join(sorted(both))} listed as operator too", source)
+    if not (a.operators or a.cert_common_names_operators):
+        raise ConfigError("zenoh.access.operators", "nobody could command the turret: name an operator", source)
+    access = msgspec.structs.replace(a, users_file=str(users_path.resolve()))
+    return msgspec.structs.replace(cfg, zenoh=msgspec.structs.replace(cfg.zenoh, access=access))
 
 
 def check_endpoints(cfg, source: str | None) -> None:
@@ -259,11 +299,14 @@ def check_endpoints(cfg, source: str | None) -> None:
 
 
 def with_port(cfg, port: int):
-    """``cfg`` with the simulator's hub on ``port`` and the daemon's remote channel pointing at it."""
+    """``cfg`` with the simulator's hub on ``port`` (its injection endpoint on ``port + 1``)
+    and the daemon's remote channel pointing at it."""
     if not 1 <= port <= 65535:
         raise ConfigError("--port", f"must be within 1..65535, got {port}")
     rep = msgspec.structs.replace
     sim = cfg.sim if cfg.sim.hub is None else rep(cfg.sim, hub=rep(cfg.sim.hub, port=port))
+    if sim.inject_listen is not None:  # the injection endpoint moves along, one port up
+        sim = rep(sim, inject_listen=rep(sim.inject_listen, port=port + 1 if port < 65535 else port - 1))
     bus = cfg.bus
     if bus.interface == "remote":
         from urllib.parse import urlparse

@@ -150,7 +150,9 @@ class LimitsConfig(_Base, kw_only=True):
     position_margin_rad: _f(gt=0, desc="measured position beyond a limit by more than this is "
                                        "the position_limit fault [rad]") = 0.02
     following_error_max_rad: _f(gt=0, desc="|reference - position| beyond this while enabled "
-                                           "is the following_error fault [rad]") = 0.1
+                                           "is the following_error fault [rad]; above the position "
+                                           "loop's lag at the rate limit, rate/kP (0.17 rad for "
+                                           "geared-50kg at 2 rad/s)") = 0.25
     overspeed_rad_s: _f(gt=0, desc="|measured rate| beyond this is the overspeed fault "
                                    "[rad/s]; default 1.5 x the rate limit") | None = None
     current_trip_a: _f(gt=0, desc="|driver current| beyond this is the overcurrent fault [A]; "
@@ -298,10 +300,11 @@ class LoopConfig(_Base, kw_only=True):
     stale_after_s: _f(gt=0, hi=10, desc="a sensor with no new reading for this long, counted "
                                        "in cycles the loop ran (rate_hz·stale_after_s), is a "
                                        "fault [s]; a freeze of the whole machine does not count. "
-                                       "Default 50 ms: this VM's simulator went 14 cycles silent in a minute. "
-                                       "A PREEMPT_RT turret can use 5 ms") = 0.05
+                                       "Default 100 ms: in a 10-minute soak on this 2-core VM a stream went "
+                                       "38 cycles silent. A PREEMPT_RT turret can use 5 ms") = 0.1
     feedback_stale_after_s: _f(gt=0, hi=10, desc="driver feedback silent this long (in cycles "
-                                                "run) is the stale_feedback fault [s]") = 0.1
+                                                "run) is the stale_feedback fault [s]; a 10-minute "
+                                                "soak here saw 51 cycles") = 0.2
     link_errors_max: Annotated[int, Meta(ge=1, description=(
         "CRC, length and counter-gap errors of one stream, or CAN error frames, beyond this "
         "many within about link_errors_window_s is a fault"))] = 10
@@ -370,6 +373,21 @@ class ZenohConfig(_Base, kw_only=True):
     connect: list[str] = []
     state_rate_hz: _f(gt=0, hi=10_000, desc="axis state publications per second; the loop "
                                            "rate publishes every cycle") = 1000.0
+    access: AccessConfig | None = None   # None: no authentication (loopback only, the default)
+    extra: dict[str, str | int | float | bool | list | dict] = {}  # more Zenoh settings by key path (TLS)
+
+
+class AccessConfig(_Base, kw_only=True):
+    """Who may connect and what they may do (Zenoh's own user/password authentication and
+    access control; see docs/access-control.md). Sessions without valid credentials cannot
+    connect at all; ``observers`` may watch telemetry and ask status, faults and config;
+    ``operators`` may also command. Everything else is denied."""
+
+    users_file: str                      # lines "user:password" (Zenoh's dictionary_file)
+    operators: list[str] = []
+    observers: list[str] = []
+    cert_common_names_operators: list[str] = []   # with mutual TLS (zenoh.extra): by certificate
+    cert_common_names_observers: list[str] = []
 
 
 class RecordingConfig(_Base, kw_only=True):

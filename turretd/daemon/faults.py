@@ -32,12 +32,12 @@ _SPECS = [
               "both sensors heard within stale_after_s"),
     FaultSpec("stale_encoder", AXIS,
               "no new encoder reading for loop.stale_after_s worth of cycles the loop ran (default "
-              "50 cycles = 50 ms); a freeze of the whole machine is not counted",
+              "100 cycles = 100 ms); a freeze of the whole machine is not counted",
               "a reading newer than stale_after_s"),
     FaultSpec("stale_gyro", AXIS, "as stale_encoder, for the gyro", "a reading newer than stale_after_s"),
     FaultSpec("stale_feedback", AXIS,
               "no driver feedback frame for loop.feedback_stale_after_s worth of cycles (default "
-              "100 ms: 10 frames at 100 Hz)", "a feedback frame newer than feedback_stale_after_s"),
+              "200 ms: 20 frames at 100 Hz)", "a feedback frame newer than feedback_stale_after_s"),
     FaultSpec("link_errors", AXIS,
               "CRC, length and counter-gap errors of the axis's encoder, gyro or feedback stream "
               "beyond loop.link_errors_max within about loop.link_errors_window_s (a leaky bucket "

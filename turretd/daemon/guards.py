@@ -55,7 +55,7 @@ class AxisGuard:
     """One axis's limits resolved to numbers (defaults derived from the plant)."""
 
     __slots__ = ("pos_lo", "pos_hi", "following_max", "overspeed", "current_trip", "v_lo", "v_hi",
-                 "temp_max", "allowance")
+                 "temp_max", "allowance", "floor")
 
     def __init__(self, axis: AxisConfig, rate_limit: float, current_mode: bool):
         lim = axis.limits
@@ -70,11 +70,20 @@ class AxisGuard:
         self.v_lo = lim.bus_voltage_min_v or 0.75 * v
         self.v_hi = lim.bus_voltage_max_v or 1.25 * v
         self.temp_max = lim.temperature_max_c
-        self.allowance = 0.0
+        self.allowance = self.floor = 0.0
 
     def stepped(self, error: float) -> None:
-        """The reference stepped (a step test): allow this following error, shrinking as it does."""
+        """The reference stepped (a step test): allow this following error, shrinking as the
+        error does, but never below a quarter of the step (its overshoot) until :meth:`smooth`."""
         self.allowance = abs(error)
+        self.floor = 0.25 * abs(error)
+
+    def smooth(self) -> None:
+        """The reference moves smoothly again (a move, jog or stop): the allowance only shrinks."""
+        self.floor = 0.0
+
+    def reset(self) -> None:
+        self.allowance = self.floor = 0.0
 
     def motion(self, ref: float, pos: float, rate: float) -> tuple[str, str] | None:
         """Checks of an enabled axis: position limits, overspeed, following error."""
@@ -85,7 +94,7 @@ class AxisGuard:
         err = ref - pos
         e = abs(err)
         if e < self.allowance:
-            self.allowance = e    # after a step, the allowance follows the error down, never up
+            self.allowance = max(e, self.floor)  # after a step it follows the error down, never up
         if e > self.following_max + self.allowance:
             return "following_error", (f"following error {err:.4f} rad beyond {self.following_max:g} rad"
                                        + (f" + {self.allowance:.4f} rad of a step" if self.allowance else ""))

@@ -251,7 +251,7 @@ class Daemon:
         if refusal:
             return refusal
         ax.generator.hold(ax.position)
-        ax.guard.allowance = 0.0
+        ax.guard.reset()
         ax.controller.reset()
         self._event("state", ax.name, None, "enabled")
         return None
@@ -417,9 +417,10 @@ class Daemon:
             for bucket, (name, link) in zip(ax.buckets, (("encoder", d.encoder), ("gyro", d.gyro),
                                                           ("feedback", d.feedback))):
                 h = link.health
-                if bucket.feed_total(h.crc_errors + h.length_errors + h.counter_gaps, dt):
+                if bucket.feed_total(h.crc_errors + h.length_errors + h.counter_gaps + h.late, dt):
                     self._latch(ax, "link_errors", f"{name}: {h.crc_errors} CRC, {h.length_errors} length, "
-                                                   f"{h.counter_gaps} counter-gap errors so far, more than "
+                                                   f"{h.counter_gaps} counter-gap, {h.late} late errors so "
+                                                   f"far, more than "
                                                    f"{bucket.capacity:g} within "
                                                    f"{self.cfg.loop.link_errors_window_s:g} s")
         lp = self.cfg.loop
@@ -542,6 +543,7 @@ class Daemon:
             if refusal:
                 return C.refuse(refusal)
             ax.stepping = False
+            ax.guard.smooth()
             ax.generator.move_to(target, cmd.rate_rad_s, cmd.accel_rad_s2)
             return {"ok": True, "target_rad": target}
         if verb == "rate":
@@ -551,6 +553,7 @@ class Daemon:
             if lim.position_min_rad is not None or lim.position_max_rad is not None:
                 return C.refuse(f"{ax.name} has position limits: jog it with moves, not at a rate")
             ax.stepping = False
+            ax.guard.smooth()
             ax.generator.jog(cmd.rate_rad_s, cmd.accel_rad_s2)
             return {"ok": True}
         if verb == "step":

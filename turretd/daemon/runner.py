@@ -44,6 +44,14 @@ def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
         if link in endpoints:
             links[(axis_index[axis], device)] = endpoints[link]
     sim = SimulatedTurret(cfg.turret, cfg.sim, transport, lockstep, links=links)
+    inject = None
+    if cfg.sim.inject_listen is not None:
+        from plantsim.inject_endpoint import InjectEndpoint
+        ep = cfg.sim.inject_listen
+        try:
+            inject = InjectEndpoint(ep.host, ep.port, sim.faults, lambda: sim.plant.tick * cfg.turret.period_s)
+        except OSError as err:  # the devices still run; only run-time injection is unavailable
+            ready(f"turretd sim: no fault injection at udp {ep.host}:{ep.port} ({err.strerror})")
     if cfg.sim.priority > 0:
         import os
         try:  # threads started from here on (hub, transport) inherit it
@@ -58,12 +66,15 @@ def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
               f"{'lock-step' if lockstep else 'real time'}, serving {where}")
         sim.run(stop)
     finally:
+        if inject is not None:
+            inject.close()
         transport.close()
         for ep in endpoints.values():
             ep.close()
         if hub is not None:
             hub.close()
     return {"ticks": sim.stats.ticks, "syncs": sim.stats.syncs, "overruns": sim.stats.overruns,
+            "injections": sim.faults.log,
             "watchdog_trips": [d.trips for d in sim.stats.drivers],
             "bad_commands": [d.bad_commands for d in sim.stats.drivers]}
 

@@ -34,8 +34,11 @@ from .recording import Recorder
 from .ring import Ring
 
 
-def zenoh_config(listen: list[str], connect: list[str], mode: str = "peer"):
-    """A Zenoh config with multicast and gossip scouting off and explicit endpoints only."""
+def zenoh_config(listen: list[str], connect: list[str], mode: str = "peer", user: str | None = None,
+                 password: str | None = None, access=None, extra: dict | None = None):
+    """A Zenoh config with multicast and gossip scouting off and explicit endpoints only;
+    ``user``/``password``: this session's credentials; ``access``: an AccessConfig (the
+    daemon's side: who may connect, and the access-control rules); ``extra``: more keys."""
     import zenoh
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(mode))
@@ -43,7 +46,50 @@ def zenoh_config(listen: list[str], connect: list[str], mode: str = "peer"):
     c.insert_json5("scouting/gossip/enabled", "false")
     c.insert_json5("listen/endpoints", json.dumps(listen))
     c.insert_json5("connect/endpoints", json.dumps(connect))
+    auth = {}
+    if user is not None:
+        auth.update(user=user, password=password or "")
+    if access is not None:
+        auth["dictionary_file"] = access.users_file
+    if auth:
+        c.insert_json5("transport/auth/usrpwd", json.dumps(auth))
+    if access is not None:
+        c.insert_json5("access_control", json.dumps(acl_rules(access)))
+    for key, value in (extra or {}).items():
+        c.insert_json5(key, json.dumps(value))
     return c
+
+
+READ_ONLY_VERBS = ("status", "faults", "config")
+
+
+def acl_rules(access) -> dict:
+    """Zenoh access control for the daemon's session: deny by default; observers watch and
+    ask read-only questions; operators also command."""
+    watch_in = {"id": "watch-in", "permission": "allow", "flows": ["ingress"],
+                "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+                "key_exprs": ["turret/**"]}
+    watch_out = {"id": "watch-out", "permission": "allow", "flows": ["egress"],
+                 "messages": ["put", "delete", "reply", "liveliness_token"], "key_exprs": ["turret/**"]}
+    ask = {"id": "ask", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
+           "key_exprs": [f"turret/*/cmd/{v}" for v in READ_ONLY_VERBS]}
+    command = {"id": "command", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
+               "key_exprs": ["turret/*/cmd/**"]}
+    subjects, policies = [], []
+    for role, rules, users, cns in (
+            ("operators", ["watch-in", "watch-out", "command"], access.operators, access.cert_common_names_operators),
+            ("observers", ["watch-in", "watch-out", "ask"], access.observers, access.cert_common_names_observers)):
+        ids = []
+        if users:
+            subjects.append({"id": f"{role}-by-name", "usernames": users})
+            ids.append(f"{role}-by-name")
+        if cns:
+            subjects.append({"id": f"{role}-by-cert", "cert_common_names": cns})
+            ids.append(f"{role}-by-cert")
+        if ids:
+            policies.append({"id": role, "rules": rules, "subjects": ids})
+    return {"enabled": True, "default_permission": "deny", "rules": [watch_in, watch_out, ask, command],
+            "subjects": subjects, "policies": policies}
 
 
 class _StepCollector:
@@ -101,7 +147,7 @@ class TelemetryService:
     def open_zenoh(self) -> None:
         import zenoh
         z = self.cfg.zenoh
-        self.session = zenoh.open(zenoh_config(z.listen, z.connect))
+        self.session = zenoh.open(zenoh_config(z.listen, z.connect, access=z.access, extra=z.extra))
         s = self.session
         drop = zenoh.CongestionControl.DROP
         self.pub_state = {a: s.declare_publisher(f"{self.prefix}/{a}/state", congestion_control=drop)
