@@ -110,7 +110,8 @@ def test_a_full_disk_stops_the_recording_and_counts_it(tmp_path):
             return getattr(self.f, name)
 
     clock = Clock()
-    rec = Recorder(tmp_path, "t", {}, flush_interval_s=0.1, clock=clock, opener=FillsUp)
+    stopped = []
+    rec = Recorder(tmp_path, "t", {}, flush_interval_s=0.1, clock=clock, opener=FillsUp, on_stop=stopped.append)
     for k in range(20000):
         rec.write("/turret/az/state", _state(k), k)
         if k % 100 == 0:
@@ -118,6 +119,7 @@ def test_a_full_disk_stops_the_recording_and_counts_it(tmp_path):
             rec.tick()
     assert rec.errors >= 1 and rec.last_error == "No space left on device"
     assert rec.messages < 20000  # recording stopped …
+    assert len(stopped) == 1 and "No space left on device" in stopped[0]  # … said once (an event)
     rec.close()                  # … and closing does not raise
     assert info(rec.path)["messages"] > 0  # what was written before the disk filled is readable
 

@@ -53,6 +53,8 @@ def run_soak(config: str, duration_s: float) -> dict:
             "stale_after_cycles": round(cfg.loop.stale_after_s * cfg.loop.rate_hz),
             "feedback_stale_after_cycles": round(cfg.loop.feedback_stale_after_s * cfg.loop.rate_hz),
             "max_quiet_cycles": {n: a["max_quiet_cycles"] for n, a in axes.items()},
+            "max_gyro_minus_encoder_rad_s": {n: a.get("max_gyro_minus_encoder_rad_s") for n, a in axes.items()},
+            "gyro_minus_encoder_level_rad_s": cfg.loop.rate_mismatch_max_rad_s,
             "link_errors": {n: {k: v["crc_errors"] + v["length_errors"] + v["counter_gaps"]
                                 for k, v in a["links"].items()} for n, a in axes.items()},
             "lateness_us": result["loop"]["lateness_us"], "simulator": result["simulator"]["stopped"]}

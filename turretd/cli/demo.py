@@ -64,6 +64,9 @@ def soak_cmd(config_path, duration_s, as_json):
             click.echo(f"{name}: longest silence in cycles: encoder {q['encoder']}, gyro {q['gyro']} "
                        f"(level {r['stale_after_cycles']}), feedback {q['feedback']} "
                        f"(level {r['feedback_stale_after_cycles']}); link errors {r['link_errors'][name]}")
+        click.echo("gyro minus encoder, worst window: " + ", ".join(
+            f"{n} {v:.3f} rad/s" for n, v in r["max_gyro_minus_encoder_rad_s"].items())
+            + f" (level {r['gyro_minus_encoder_level_rad_s']:g})")
         click.echo(f"wake-up lateness µs: {r['lateness_us']}")
         click.echo(r["simulator"])
     if r["false_faults"]:

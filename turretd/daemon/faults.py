@@ -39,7 +39,8 @@ _SPECS = [
               "no driver feedback frame for loop.feedback_stale_after_s worth of cycles (default "
               "200 ms: 20 frames at 100 Hz)", "a feedback frame newer than feedback_stale_after_s"),
     FaultSpec("link_errors", AXIS,
-              "CRC, length and counter-gap errors of the axis's encoder, gyro or feedback stream "
+              "CRC, length, counter-gap and late (out-of-order) frames of the axis's encoder, gyro or "
+              "feedback stream "
               "beyond loop.link_errors_max within about loop.link_errors_window_s (a leaky bucket "
               "per stream; single errors are counted, not faults)",
               "the stream's error level back under half of link_errors_max"),
@@ -80,8 +81,9 @@ _SPECS = [
               "frames in a row and tripped", "as driver_overcurrent"),
     FaultSpec("bus_off", TURRET,
               "a CAN error frame with the bus-off flag (SocketCAN CAN_ERR_BUSOFF), from the "
-              "interface's controller", "an error frame with the restarted flag, or frames received "
-              "since, and every sensor fresh"),
+              "interface's controller", "an error frame with the restarted flag (the kernel restarts a "
+              "bus-off SocketCAN controller by itself with `ip link set can0 type can restart-ms "
+              "100`), and every sensor fresh"),
     FaultSpec("can_errors", TURRET,
               "CAN error frames beyond loop.link_errors_max within about link_errors_window_s",
               "the error level back under half of link_errors_max"),
@@ -113,14 +115,36 @@ def markdown() -> str:
              "Every fault takes the axis (a *turret* fault: every axis) out of `enabled`: the "
              "next command frame is `MODE_OFF, enable 0`, the driver's bridge goes off and the "
              "holding brake, where there is one, engages. The fault is latched with its code, a "
-             "reason and the loop time, published as an event (`turret/<name>/event`) and "
+             "reason and the loop time, published as an event (`turret/<name>/events`) and "
              "recorded. Nothing is retried by itself: `clear_faults` clears it, and only once "
              "the check that caused it passes; the axis is then `idle` and must be enabled "
              "again.", "",
              "If the daemon itself dies or hangs, its commands and heartbeats stop and the "
              "driver's own watchdog turns the bridge off after `sim.host_timeout_s` "
              "(default 250 ms): that one does not depend on this process.", "",
-             "| code | scope | detected | cleared when |", "|---|---|---|---|"]
+             "## Axis states", "",
+             "Every axis has its own lifecycle (`turretd/daemon/lifecycle.py`, every transition "
+             "there): `starting` → `idle` when its sensors are heard; `idle` → `enabled` on "
+             "`enable`; back to `idle` on `disable` (and at shutdown, once at rest); any state → "
+             "`fault` on a fault; any state → `estop` on `estop`; `fault`/`estop` → `idle` on "
+             "`clear_faults` once the cause is gone.", "",
+             "| state | what is powered | commands allowed |", "|---|---|---|"]
+    from .lifecycle import ALLOWED, POWERED, STATES
+    for st in STATES:
+        lines.append(f"| `{st}` | {POWERED[st]} | {', '.join(sorted(ALLOWED[st]))} |")
+    lines += ["", "## Limits", "",
+              "Commands are checked before they are applied and refused with the reason, never "
+              "clipped: a move or step beyond `position_min_rad`/`position_max_rad`, a rate beyond "
+              "`rate_max_rad_s`, an acceleration beyond `accel_max_rad_s2`, a jog on an axis with "
+              "position limits. The reference generator never exceeds the rate and acceleration "
+              "limits; the rate loop's current command is clamped to the driver's "
+              "`current_limit_a` and the voltage to `voltage_limit_v`. An azimuth is either "
+              "`continuous` (a slip ring: one-turn encoder, unwrapped; an absolute move goes the "
+              "short way) or limited by its cable wrap (multi-turn positions within its limits: a "
+              "move goes the long way round rather than through the stop). What gets past all "
+              "that is caught by the faults below: `position_limit`, `overspeed`, "
+              "`following_error`, `overcurrent` and the driver's own trips.",
+              "", "## Faults", "", "| code | scope | detected | cleared when |", "|---|---|---|---|"]
     for s in _SPECS:
         lines.append(f"| `{s.code}` | {s.scope} | {s.detected} | {s.cleared} |")
     return "\n".join(lines) + "\n"

@@ -31,6 +31,14 @@ STARTING, IDLE, ENABLED, FAULT, ESTOP = "starting", "idle", "enabled", "fault", 
 STATES = (STARTING, IDLE, ENABLED, FAULT, ESTOP)
 STATE_CODES = {s: k for k, s in enumerate(STATES)}
 
+POWERED = {
+    STARTING: "nothing: driver output off, brake engaged; the sensors not yet heard",
+    IDLE: "sensors live and read every cycle; driver output off, brake engaged",
+    ENABLED: "the driver drives the motor; the position loop follows the reference",
+    FAULT: "driver output off, brake engaged; the fault latched with code, reason and time",
+    ESTOP: "as fault, every axis at once",
+}
+
 ALLOWED = {
     STARTING: {"status", "config", "estop"},
     IDLE: {"status", "config", "enable", "disable", "gains", "clear_faults", "estop"},

@@ -75,6 +75,7 @@ class AxisRuntime:
     enc_counter: int = 0
     gyro_counter: int = 0
     last_mismatch: float = 0.0
+    max_mismatch: float = 0.0    # worst |gyro - encoder| over a window seen [rad/s]
 
     @property
     def enabled(self) -> bool:
@@ -435,6 +436,8 @@ class Daemon:
                     self._latch(ax, "sensor_mismatch", f"gyro and encoder disagree by {mismatch:.3f} rad/s over "
                                                        f"{1e3 * window_s:.0f} ms")
                 ax.last_mismatch = mismatch
+                if abs(mismatch) > ax.max_mismatch:
+                    ax.max_mismatch = abs(mismatch)
                 ax.gyro_angle, ax.window_from, ax.window_ticks = 0.0, ax.position, 0
         st = self.transport.stats
         if st.bus_off:
@@ -635,6 +638,7 @@ class Daemon:
                 "position_rad": pos, "rate_rad_s": gyro[0] if gyro else None,
                 "reference_rad": gen.position, "target_rad": gen.target if gen.mode != JOG else None,
                 "settled": settled, "fault": ax.lifecycle.fault.as_dict() if ax.lifecycle.fault else None,
+                "gyro_minus_encoder_rad_s": ax.last_mismatch,
                 **self._gains(ax), "limits": msgspec.to_builtins(ax.config.limits),
                 "links": {"encoder": ax.devices.encoder.health.as_dict(), "gyro": ax.devices.gyro.health.as_dict(),
                           "feedback": ax.devices.feedback.health.as_dict()}}
@@ -724,7 +728,8 @@ class Daemon:
             q = self.max_quiet[3 * ax.index: 3 * ax.index + 3]
             axis_out = {"fault": ax.fault, "max_age_s": {"encoder": self.max_age_s[2 * ax.index],
                                                          "gyro": self.max_age_s[2 * ax.index + 1]},
-                        "max_quiet_cycles": {"encoder": q[0], "gyro": q[1], "feedback": q[2]}, "links": {
+                        "max_quiet_cycles": {"encoder": q[0], "gyro": q[1], "feedback": q[2]},
+                        "max_gyro_minus_encoder_rad_s": ax.max_mismatch, "links": {
                 "encoder": ax.devices.encoder.health.as_dict(), "gyro": ax.devices.gyro.health.as_dict(),
                 "feedback": ax.devices.feedback.health.as_dict()}, "commands_refused": ax.devices.command.refused}
             if moves:

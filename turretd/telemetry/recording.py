@@ -43,8 +43,10 @@ def schema_for(topic: str) -> str:
 class Recorder:
     def __init__(self, directory: str | Path, prefix: str, config: dict, flush_interval_s: float = 1.0,
                  max_file_bytes: int = 256 << 20, max_file_s: float = 3600.0,
-                 max_directory_bytes: int = 4 << 30, clock=time.time, opener=open):
-        """``opener(path, mode)`` opens each file (injectable: tests give it a full disk)."""
+                 max_directory_bytes: int = 4 << 30, clock=time.time, opener=open, on_stop=None):
+        """``opener(path, mode)`` opens each file (injectable: tests give it a full disk);
+        ``on_stop(reason)`` is called once if a write error (a full disk) stops the recording."""
+        self.on_stop = on_stop
         self.dir = Path(directory)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.prefix = prefix
@@ -135,11 +137,14 @@ class Recorder:
         self._writer = None
 
     def _abandon(self) -> None:
+        """Stop recording: the completed chunks before the error stay readable (recover)."""
         try:
             self._stream.close()
         except OSError:
             pass
         self._writer = None
+        if self.on_stop is not None:
+            self.on_stop(f"recording stopped: {self.last_error} ({self.path})")
 
     def close(self) -> None:
         if self._writer is not None:

@@ -138,10 +138,18 @@ class TelemetryService:
         self._lock = threading.Lock()
         self.recorder = (Recorder(cfg.recording.directory, self.name, msgspec.to_builtins(cfg),
                                   cfg.recording.flush_interval_s, cfg.recording.max_file_bytes,
-                                  cfg.recording.max_file_s, cfg.recording.max_directory_bytes)
+                                  cfg.recording.max_file_s, cfg.recording.max_directory_bytes,
+                                  on_stop=self._recording_stopped)
                          if cfg.recording.enabled else None)
         self.session = None
         self._t0_wall = time.time()
+
+    def _recording_stopped(self, reason: str) -> None:
+        """A full disk: say so on the events channel (the loop is another process: unaffected)."""
+        ev = Event(t_s=time.time() - getattr(self, "_t0_wall", time.time()), kind="recording",
+                   code="recording_stopped", message=reason)
+        if getattr(self, "session", None) is not None:
+            self.pub_events.put(msgspec.json.encode(ev))
 
     # -- Zenoh ---------------------------------------------------------------------------
     def open_zenoh(self) -> None:
