@@ -117,6 +117,7 @@ class SimulatedTurret:
         self.continuous = [turret.axes[name].limits.continuous for name in self.names]
         self.faults = FaultInjector(self.names, sim.faults)
         self.ambient_c = 30.0
+        self._host_tick0: int | None = 0 if lockstep else None  # fault time 0: the host first heard
         for d, v in zip(self.stats.drivers, self.voltage_nominal):
             d.seen = (0.0, v, self.ambient_c)
 
@@ -129,6 +130,8 @@ class SimulatedTurret:
         elif frame_id == self._host_hb_id:
             if self.faults.hears_host():
                 self.last_host_s = t
+                if self._host_tick0 is None:
+                    self._host_tick0 = self.plant.tick
         elif frame_id == self._sync.frame_id:
             try:
                 (tick,), _ = self._sync.unpack(data)
@@ -196,8 +199,18 @@ class SimulatedTurret:
         d = self.stats.drivers[k]
         return d.enable and not d.watchdog_tripped and d.mode != MODE_OFF and not d.trip_bits and not d.dead
 
+    def fault_time(self, tick: int | None = None) -> float | None:
+        """The time injections are scheduled in: since the simulator first heard the host
+        (in lock-step, tick 0); None before that."""
+        if self._host_tick0 is None:
+            return None
+        return ((self.plant.tick if tick is None else tick) - self._host_tick0) * self.turret.period_s
+
     def _inject(self, tick: int) -> None:
-        for what, a in self.faults.advance(tick * self.turret.period_s):
+        t = self.fault_time(tick)
+        if t is None:
+            return
+        for what, a in self.faults.advance(t):
             if a.cfg.kind == "bus_off":
                 self.transport.send_error(CAN_ERR_BUSOFF if what == "start" else CAN_ERR_RESTARTED)
 

@@ -1,7 +1,7 @@
 """Fault injection in the simulated devices, from a script (``[[sim.faults]]``) or at run time.
 
-Each injection (:class:`turretd.config.schema.InjectionConfig`) is active from ``at_s`` of
-simulator time for ``duration_s`` (0: to the end) and targets one device of one axis
+Each injection (:class:`turretd.config.schema.InjectionConfig`) is active from ``at_s`` (time
+since the simulator first heard the host's heartbeat) for ``duration_s`` (0: to the end) and targets one device of one axis
 (``axis``/``device``; None: all). The kinds:
 
 ========================  =================================================================

@@ -54,7 +54,8 @@ def test_demo_realtime_runs_and_stops_cleanly(tmp_path):
 
 def test_run_without_a_simulator_fails_clearly(tmp_path):
     cfg = _short_config(tmp_path, True).replace("hil.toml", "hil.toml")
-    text = open(cfg).read().replace("stale_after_s = 0.15", "stale_after_s = 0.15\nstartup_timeout_s = 0.5")
+    text = open(cfg).read().replace("[loop]\n", "[loop]\nstartup_timeout_s = 0.5\n")
+    assert "startup_timeout_s = 0.5" in text
     open(cfg, "w").write(text)
     out = subprocess.run([sys.executable, "-m", "turretd.cli.main", "run", "--config", cfg, "--port", "1"],
                          capture_output=True, text=True, timeout=60)
@@ -96,3 +97,18 @@ def test_demo_with_the_gyros_on_a_serial_line(tmp_path):
     for ax in r["axes"].values():
         assert ax["fault"] is None and ax["settled"]
         assert ax["links"]["gyro"]["frames"] > 2500 and ax["links"]["gyro"]["crc_errors"] == 0
+
+
+def test_a_scripted_fault_in_real_time_is_detected_and_cuts_the_axis(tmp_path):
+    """Real time, two processes: the az gyro falls silent 1.5 s into the run (during the
+    step); the daemon latches stale_gyro on az only, and the run still ends cleanly."""
+    cfg = _short_config(tmp_path, False, duration=3.0)
+    text = open(cfg).read() + '\n[[sim.faults]]\nkind = "silence"\nat_s = 1.5\naxis = "az"\ndevice = "gyro"\n'
+    open(cfg, "w").write(text)
+    r = json.loads(_demo("--config", cfg, "--json").stdout)  # the config says real time
+    faults = [(f["axis"], f["code"]) for f in r["faults"]]
+    assert faults == [("az", "stale_gyro")], r["faults"]
+    # Detected after the level (150 cycles) and well within a second of the injection in the
+    # simulator's time (which runs a little behind the daemon's when it loses ticks).
+    assert 1.5 + 0.15 <= r["faults"][0]["t_s"] < 2.5
+    assert r["axes"]["el"]["fault"] is None and r["axes"]["el"]["settled"]

@@ -280,8 +280,11 @@ def test_the_fault_campaign_detects_every_fault_and_leaves_every_motor_safe():
     assert len(r["results"]) >= 25
     # The ones the issue bounds: a stale sensor within its age + 1 cycle, the driver off
     # within its host timeout + 1 cycle after the daemon dies.
-    assert by["gyro silent"]["detection_ms"] <= 101.0 and "stale_gyro" in by["gyro silent"]["detected_by"]
-    assert by["driver feedback silent"]["detection_ms"] <= 201.0
+    loop = LoopConfig()
+    assert by["encoder silent"]["detection_ms"] <= 1e3 * loop.stale_after_s + 1.0
+    assert "stale_encoder" in by["encoder silent"]["detected_by"]
+    assert by["gyro silent"]["detection_ms"] <= 1e3 * loop.stale_after_s + 1.0
+    assert by["driver feedback silent"]["detection_ms"] <= 1e3 * loop.feedback_stale_after_s + 1.0
     assert by["daemon dies"]["detection_ms"] <= 251.0 and by["daemon dies"]["motor_safe"]
     # Disturbances are counted, not faults.
     assert by["drop one encoder frame"]["expected"] == "counted" and by["drop one encoder frame"]["detected"]

@@ -245,7 +245,8 @@ class InjectionConfig(_Base, kw_only=True):
     kind: Literal["drop", "burst", "silence", "delay", "corrupt_crc", "corrupt_length",
                   "corrupt_counter", "stuck", "encoder_jump", "gyro_bias", "driver_overcurrent",
                   "driver_overtemp", "driver_bus_voltage", "bus_off", "death", "freeze"]
-    at_s: _f(0, desc="simulator time of the injection [s]") = 0.0
+    at_s: _f(0, desc="when [s]: time since the simulator first heard the host (in lock-step, "
+                     "since tick 0), about the daemon's run time") = 0.0
     axis: str | None = None          # None: every axis (bus_off: the whole bus)
     device: Literal["encoder", "gyro", "driver"] | None = None
     duration_s: _f(0, desc="how long it lasts [s]; 0 = until the end") = 0.0
@@ -257,7 +258,7 @@ class InjectionConfig(_Base, kw_only=True):
 
 class EndpointConfig(_Base, kw_only=True):
     host: str = "127.0.0.1"
-    port: Annotated[int, Meta(ge=1, le=65535)] = 54702
+    port: Annotated[int, Meta(ge=1, le=65535)] = 54709
 
 
 class SimConfig(_Base, kw_only=True):
@@ -300,8 +301,8 @@ class LoopConfig(_Base, kw_only=True):
     stale_after_s: _f(gt=0, hi=10, desc="a sensor with no new reading for this long, counted "
                                        "in cycles the loop ran (rate_hz·stale_after_s), is a "
                                        "fault [s]; a freeze of the whole machine does not count. "
-                                       "Default 100 ms: in a 10-minute soak on this 2-core VM a stream went "
-                                       "38 cycles silent. A PREEMPT_RT turret can use 5 ms") = 0.1
+                                       "Default 150 ms: in two 10-minute soaks on this 2-core VM the streams "
+                                       "went 40 and 67 cycles silent. A PREEMPT_RT turret can use 5 ms") = 0.15
     feedback_stale_after_s: _f(gt=0, hi=10, desc="driver feedback silent this long (in cycles "
                                                 "run) is the stale_feedback fault [s]; a 10-minute "
                                                 "soak here saw 51 cycles") = 0.2
@@ -310,11 +311,12 @@ class LoopConfig(_Base, kw_only=True):
         "many within about link_errors_window_s is a fault"))] = 10
     link_errors_window_s: _f(gt=0, hi=60, desc="the window of link_errors_max [s]") = 1.0
     overrun_max_cycles: Annotated[int, Meta(ge=1, description=(
-        "missed loop cycles beyond this many within about a second is the loop_overrun "
-        "fault: a stall as long as the driver's 250 ms watchdog, or a quarter of the cycles lost "
-        "for a second. This VM loses 3-5 % of the cycles of a 1 kHz loop over python-can-remote, "
-        "in bursts, and its hypervisor stalls the guest 4-7 ms several times a minute; a "
-        "PREEMPT_RT turret computer can use 10"))] = 250
+        "missed loop cycles beyond this many, draining over overrun_window_s, is the "
+        "loop_overrun fault: by default a single stall of 200 ms (below the driver's 250 ms "
+        "watchdog), or more than half the cycles lost for a while. In three 10-minute soaks "
+        "this VM's 1 kHz loop lost 0.9-9.4 % of its cycles, in bursts of over a quarter for "
+        "a second; a PREEMPT_RT turret computer can use 10 over 1 s"))] = 200
+    overrun_window_s: _f(gt=0, hi=60, desc="the drain time of overrun_max_cycles [s]") = 0.4
     rate_check_window_s: _f(gt=0, hi=10, desc="gyro against encoder: compared over windows "
                                              "of this length [s]") = 0.1
     rate_mismatch_max_rad_s: _f(gt=0, desc="gyro rate minus encoder rate, averaged over a window, "

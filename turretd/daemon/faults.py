@@ -32,7 +32,7 @@ _SPECS = [
               "both sensors heard within stale_after_s"),
     FaultSpec("stale_encoder", AXIS,
               "no new encoder reading for loop.stale_after_s worth of cycles the loop ran (default "
-              "100 cycles = 100 ms); a freeze of the whole machine is not counted",
+              "150 cycles = 150 ms); a freeze of the whole machine is not counted",
               "a reading newer than stale_after_s"),
     FaultSpec("stale_gyro", AXIS, "as stale_encoder, for the gyro", "a reading newer than stale_after_s"),
     FaultSpec("stale_feedback", AXIS,
@@ -88,8 +88,9 @@ _SPECS = [
               "CAN error frames beyond loop.link_errors_max within about link_errors_window_s",
               "the error level back under half of link_errors_max"),
     FaultSpec("loop_overrun", TURRET,
-              "missed cycles beyond loop.overrun_max_cycles within about a second (a leaky bucket: "
-              "default 250: the bursts of missed cycles on this VM are not faults, a 250 ms stall is)", "always"),
+              "missed cycles beyond loop.overrun_max_cycles in a leaky bucket draining over "
+              "loop.overrun_window_s: by default a single 200 ms stall, or more than half the "
+              "cycles lost for a while (this VM's bursts of lost cycles are not faults)", "always"),
     FaultSpec("lockstep_timeout", AXIS, "lock-step: a tick's readings did not arrive in lockstep_timeout_s",
               "always"),
 ]

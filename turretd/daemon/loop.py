@@ -184,7 +184,7 @@ class Daemon:
         self._stale_cycles = stale_cycles(cfg.loop.stale_after_s, cfg.loop)
         self._fb_stale_cycles = stale_cycles(cfg.loop.feedback_stale_after_s, cfg.loop)
         self._can_bucket = LeakyBucket(cfg.loop.link_errors_max, cfg.loop.link_errors_window_s)
-        self._overrun_bucket = LeakyBucket(cfg.loop.overrun_max_cycles, 1.0)
+        self._overrun_bucket = LeakyBucket(cfg.loop.overrun_max_cycles, cfg.loop.overrun_window_s)
         self._slow_dt = 0.0
         self.device_period_s = self.turret.period_s   # the sensors sample once per device tick
 
@@ -453,9 +453,10 @@ class Daemon:
         tripped = self._overrun_bucket.add(missed, dt)
         self.max_overrun_level = max(self.max_overrun_level, self._overrun_bucket.level)
         if tripped:
-            self._latch(None, "loop_overrun", f"{self._overrun_bucket.level:.0f} cycles missed within about "
-                                              f"1 s (budget {self.cfg.loop.overrun_max_cycles}; "
-                                              f"{missed} at the last wake-up)")
+            lp = self.cfg.loop
+            self._latch(None, "loop_overrun", f"{self._overrun_bucket.level:.0f} missed cycles in the budget "
+                                              f"(at most {lp.overrun_max_cycles}, draining over "
+                                              f"{lp.overrun_window_s:g} s; {missed} at the last wake-up)")
 
     def _telemetry(self, t: float, reads, outs) -> None:
         values = [t, float(self.cycles), self._last_lateness_ns / 1e3, self._last_compute_ns / 1e3,
