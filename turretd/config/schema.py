@@ -313,8 +313,8 @@ class LoopConfig(_Base, kw_only=True):
     overrun_max_cycles: Annotated[int, Meta(ge=1, description=(
         "missed loop cycles beyond this many, draining over overrun_window_s, is the "
         "loop_overrun fault: by default a single stall of 200 ms (below the driver's 250 ms "
-        "watchdog), or more than half the cycles lost for a while. In three 10-minute soaks "
-        "this VM's 1 kHz loop lost 0.9-9.4 % of its cycles, in bursts of over a quarter for "
+        "watchdog), or more than half the cycles lost for a while. In five 10-minute soaks "
+        "this VM's 1 kHz loop lost 0.9-14.3 % of its cycles, in bursts of over a quarter for "
         "a second; a PREEMPT_RT turret computer can use 10 over 1 s"))] = 200
     overrun_window_s: _f(gt=0, hi=60, desc="the drain time of overrun_max_cycles [s]") = 0.4
     rate_check_window_s: _f(gt=0, hi=10, desc="gyro against encoder: compared over windows "
