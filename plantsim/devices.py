@@ -39,7 +39,9 @@ from drivers.transports.base import Transport
 from turretd.config.schema import SimConfig, TurretConfig
 
 from .axis import CURRENT, VOLTAGE
-from .faults import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, FaultInjector
+from drivers.transports.base import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED
+
+from .faults import FaultInjector
 from .turret import TurretPlant
 
 FAULT_OVERCURRENT = 1 << 0
@@ -267,15 +269,22 @@ class SimulatedTurret:
         else:
             self._run_realtime(stop)
 
+    def tick(self, k: int, now: float) -> None:
+        """Device tick ``k``: advance the physics one period (for ``k > 0``), then send the
+        readings of tick ``k``. Both loops below are this, paced differently; a
+        co-simulation calls it directly."""
+        if k > 0:
+            self.step(now)
+        self._send_readings(k)
+
     def _run_realtime(self, stop: threading.Event) -> None:
         from turretd.daemon.timing import DeadlineTimer
         timer = DeadlineTimer(self.turret.period_s)
-        self._send_readings(0)
+        self.tick(0, self.clock())
         while not stop.is_set():
             wake = timer.wait()
             self.stats.overruns += wake.missed
-            self.step(self.clock())
-            self._send_readings(self.plant.tick)
+            self.tick(self.plant.tick + 1, self.clock())
 
     def _run_lockstep(self, stop: threading.Event) -> None:
         while not stop.is_set():
@@ -285,9 +294,7 @@ class SimulatedTurret:
                 self._outputs(self.clock())  # keep the watchdog honest while idle
                 continue
             self.stats.syncs += 1
-            if tick > 0:
-                self.step(self.clock())
-            self._send_readings(tick)
+            self.tick(tick, self.clock())
 
 
 def _clamp(x: float, lim: float) -> float:

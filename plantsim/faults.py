@@ -39,10 +39,6 @@ import msgspec
 from drivers.protocol.crc import crc8_continue, crc8_state
 from turretd.config.schema import InjectionConfig
 
-CAN_ERR_BUSOFF = 0x040      # linux/can/error.h
-CAN_ERR_RESTARTED = 0x100
-FRAME_KINDS = {"drop", "burst", "silence", "delay", "corrupt_crc", "corrupt_length", "corrupt_counter",
-               "death", "freeze", "bus_off"}
 
 
 class _Active:

@@ -91,6 +91,10 @@ def test_observers_watch_operators_command_strangers_cannot_connect(tmp_path):
         r = _cli("move", "--axis", "az", "2deg", "--wait", "--endpoint", ep, "--json",
                  user="alice", password="alice-secret")
         assert r.returncode == 0, r.stdout + r.stderr
+        r = _cli("estop", "--endpoint", ep, user="alice", password="alice-secret")
+        assert r.returncode == 0 and "EMERGENCY STOP" in r.stdout, r.stderr
+        st = json.loads(_cli("status", "--endpoint", ep, "--json", user="bob", password="bob-secret").stdout)
+        assert st["axes"]["az"]["state"] == "estop" and st["axes"]["el"]["state"] == "estop"
     finally:
         if daemon is not None:
             _stop(daemon)

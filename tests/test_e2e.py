@@ -113,3 +113,13 @@ def test_a_scripted_fault_in_real_time_is_detected_and_cuts_the_axis(tmp_path):
     # but the run's end.
     assert 1.5 + 0.15 <= r["faults"][0]["t_s"] < 4.0
     assert r["axes"]["el"]["fault"] is None  # only the axis whose gyro fell silent is cut
+
+
+def test_the_soak_command_runs_both_processes_and_reports_every_watchdog():
+    out = subprocess.run([sys.executable, "-m", "turretd.cli.main", "soak", "--duration", "10", "--json"],
+                         capture_output=True, text=True, timeout=180)
+    r = json.loads(out.stdout)
+    assert out.returncode == (1 if r["false_faults"] else 0), out.stderr  # exit 1 says a fault
+    assert r["moves"] > 0 and r["cycles"] > 5000
+    assert set(r["max_quiet_cycles"]) == {"az", "el"} and r["overrun_budget"] > 0
+    assert "stopped after" in r["simulator"]

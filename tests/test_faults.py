@@ -9,14 +9,14 @@ import pytest
 
 from drivers.protocol import catalogue
 from plantsim.faults import FaultInjector
-from turretd.campaign import bus_pair, default_base, run_campaign
+from turretd.campaign import default_base, run_campaign
+from turretd.cosim import CoSim
 from turretd.config.load import config_dir, load_hil
 from turretd.config.schema import HilConfig, InjectionConfig, LimitsConfig, LoopConfig, SimConfig
 from turretd.daemon import commands as C
 from turretd.daemon.faults import SPECS, markdown
 from turretd.daemon.guards import AxisGuard, LeakyBucket, nearest_equivalent, unwrap
 from turretd.daemon.lifecycle import ENABLED, ESTOP, FAULT, IDLE, Lifecycle
-from turretd.daemon.loop import Daemon
 from turretd.errors import ConfigError
 
 
@@ -121,29 +121,8 @@ def test_a_stuck_sensor_repeats_its_value_and_a_bias_adds():
 
 # -- the daemon's watchdogs, co-simulated -----------------------------------------------------
 def _pair(geared, injections=(), **loop):
-    from plantsim.devices import SimulatedTurret
-    cfg = HilConfig(turret=geared, loop=LoopConfig(**loop), sim=SimConfig(hub=None, faults=list(injections)))
-    a, b = bus_pair()
-    clock = [0.0]
-    sim = SimulatedTurret(geared, cfg.sim, a, lockstep=True, clock=lambda: clock[0])
-    a.start(sim.on_frame)
-    d = Daemon(cfg, b, clock=lambda: clock[0], trace_s=1.0)
-    d.start()
-    sim._send_readings(0)
-    b.pump(0.0)
-    d.wait_for_devices(1.0, lockstep=False)
-
-    def run(seconds, start_tick=[1]):
-        for k in range(start_tick[0], start_tick[0] + int(round(seconds / 1e-3))):
-            t = k * 1e-3
-            clock[0] = t
-            sim.step(t)
-            sim._send_readings(k)
-            b.pump(t)
-            d.cycle(t, 1e-3, t, 0)
-            a.pump(t)
-        start_tick[0] += int(round(seconds / 1e-3))
-    return d, sim, run
+    cs = CoSim(HilConfig(turret=geared, loop=LoopConfig(**loop), sim=SimConfig(hub=None, faults=list(injections))))
+    return cs.daemon, cs.sim, cs.run
 
 
 def test_a_continuous_azimuth_turns_through_pi_without_a_jump(geared):
@@ -155,6 +134,7 @@ def test_a_continuous_azimuth_turns_through_pi_without_a_jump(geared):
     assert not d.faults, d.faults
     true = sim.plant.axes[0].position_rad
     assert true > 3.9 and az.position == pytest.approx(true, abs=1e-4)  # unwrapped: past π, as the axis is
+    assert abs(d.status()["axes"]["az"]["gyro_minus_encoder_rad_s"]) < 0.05  # no false sensor mismatch
     assert abs(az.devices.encoder.latest[0]) <= math.pi          # the encoder reports one turn
     # An absolute move on a continuous axis takes the short way: 4.0 → 0.5 is 0.5 + 2π.
     r = d.handle(C.Move(axis="az", position_rad=0.5))
@@ -302,3 +282,52 @@ def test_the_campaign_command_prints_json_with_the_contract_fields():
     (row,) = out["results"]
     assert {"fault", "detected", "detection_ms", "motor_safe"} <= set(row)
     assert row["detected"] is True and row["motor_safe"] is True
+
+
+def test_the_inject_command_reaches_a_running_simulator_and_needs_its_endpoint(tmp_path):
+    from click.testing import CliRunner
+
+    from plantsim.inject_endpoint import InjectEndpoint
+    from turretd.cli.main import cli
+    from turretd.config.load import with_port
+    from turretd.hil_demo import free_port
+    port = free_port()
+    text = (config_dir() / "hil.toml").read_text().replace(
+        'turret = "geared-50kg"', f'turret = "{config_dir() / "turrets" / "geared-50kg.toml"}"')
+    p = tmp_path / "hil.toml"
+    p.write_text(text.replace("port = 54709", f"port = {port}"))
+    fi = FaultInjector(["az", "el"])
+    ep = InjectEndpoint("127.0.0.1", port, fi, lambda: 2.0)
+    try:
+        res = CliRunner().invoke(cli, ["inject", "--config", str(p), "--kind", "gyro_bias", "--axis", "el",
+                                       "--device", "gyro", "--magnitude", "0.3"])
+        assert res.exit_code == 0, res.output
+        assert "injected gyro_bias at simulator time 2.000 s" in res.output
+        res = CliRunner().invoke(cli, ["inject", "--config", str(p), "--kind", "stuck", "--axis", "tilt"])
+        assert res.exit_code == 1 and "tilt" in res.output
+    finally:
+        ep.close()
+    assert [(a.cfg.kind, a.cfg.axis, a.cfg.magnitude) for a in fi._all] == [("gyro_bias", "el", 0.3)]
+    # --port moves the injection endpoint along with the hub; without one, a clear refusal.
+    assert with_port(load_hil(p), 40000).sim.inject_listen.port == 40001
+    p.write_text(text.replace('inject_listen = { host = "127.0.0.1", port = 54709 }', ""))
+    res = CliRunner().invoke(cli, ["inject", "--config", str(p), "--kind", "silence"])
+    assert res.exit_code == 2 and "sim.inject_listen is not set" in res.output
+
+
+def test_the_fault_table_command_prints_the_table():
+    from click.testing import CliRunner
+
+    from turretd.cli.main import cli
+    res = CliRunner().invoke(cli, ["fault-table"])
+    assert res.exit_code == 0 and res.output == markdown()
+
+
+def test_the_soak_scans_every_axis_within_its_limits(geared):
+    from turretd.soak import scan_moves
+    moves = scan_moves(geared.axes, 20.0)
+    assert {m["axis"] for m in moves} == {"az", "el"}
+    el = [m["position_rad"] for m in moves if m["axis"] == "el"]
+    lim = geared.axes["el"].limits
+    assert all(lim.position_min_rad < x < lim.position_max_rad for x in el) and len(set(el)) == 2
+    assert max(m["t_s"] for m in moves) < 20.0 - 4.0 + 1e-9

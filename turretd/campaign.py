@@ -1,9 +1,8 @@
 """The fault campaign: every kind of injected fault against a moving turret, one at a time.
 
-Each scenario runs the real daemon (:class:`turretd.daemon.loop.Daemon`, its drivers, its
-watchdogs) against the real simulator devices (:class:`plantsim.devices.SimulatedTurret`,
-their frames, their fault injection) on an in-memory bus, co-simulated tick by tick in
-simulated time: deterministic, and far faster than real time. Both axes are moving when the
+Each scenario runs the real daemon against the real simulator devices, co-simulated tick
+by tick in simulated time (:class:`turretd.cosim.CoSim`): deterministic, and far faster
+than real time. Both axes are moving when the
 fault is injected at ``T_INJECT``. The daemon's fault events go to an MCAP file through
 the same :class:`turretd.telemetry.recording.Recorder` the telemetry process uses, and the
 file is read back.
@@ -19,17 +18,15 @@ result has ``bound_ms`` and ``within_bound``.
 
 from __future__ import annotations
 
-import math
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import msgspec
 
-from drivers.transports.base import Transport
-from plantsim.devices import SimulatedTurret
 from turretd.config.schema import HilConfig, InjectionConfig, LoopConfig, ProfileConfig, SimConfig
+from turretd.cosim import CoSim
 from turretd.daemon import commands as C
-from turretd.daemon.loop import Daemon, NullPort
+from turretd.daemon.loop import NullPort
 from turretd.telemetry.records import Event
 from turretd.telemetry.recording import Recorder, iter_messages
 
@@ -37,45 +34,6 @@ T_INJECT = 1.5          # s of simulated time: both axes are in the middle of a 
 T_AFTER = 2.5           # s simulated after the injection
 AZ_MOVE_RAD, AZ_RATE = 3.0, 1.0     # relative move of the azimuth at this rate
 EL_TARGET, EL_RATE = 1.2, 0.5
-
-
-class _End(Transport):
-    """One end of an in-memory bus: frames wait in the peer's inbox until :meth:`pump`."""
-
-    name = "memory"
-
-    def __init__(self):
-        super().__init__()
-        self.peer: _End | None = None
-        self.inbox: list = []
-
-    def start(self, on_frame) -> None:
-        self._on_frame = on_frame
-
-    def _write(self, frame_id: int, data: bytes) -> None:
-        self.peer.inbox.append((frame_id, bytes(data)))
-
-    def send_error(self, flags: int) -> bool:
-        self.peer.inbox.append((None, flags))
-        return True
-
-    def pump(self, t: float) -> None:
-        frames, self.inbox = self.inbox, []
-        for frame_id, data in frames:
-            if frame_id is None:
-                self._on_error_frame(data)
-                continue
-            self.stats.rx += 1
-            self._on_frame(t, frame_id, data)
-
-    def close(self) -> None:
-        pass
-
-
-def bus_pair() -> tuple[_End, _End]:
-    a, b = _End(), _End()
-    a.peer, b.peer = b, a
-    return a, b
 
 
 class _RecordingPort(NullPort):
@@ -98,7 +56,6 @@ class Scenario:
     command: object | None = None     # a command instead of an injection
     bound: str | None = None          # "stale", "feedback", "host_timeout"
     driver_alone: bool = False        # the driver cannot hear the host: only its watchdog acts
-    axes: tuple[str, ...] = field(default_factory=tuple)  # the axes it concerns (all if empty)
 
 
 def _inj(kind, axis="az", device=None, **kw) -> InjectionConfig:
@@ -149,23 +106,12 @@ def _config(base: HilConfig, injection: InjectionConfig | None) -> HilConfig:
 def run_scenario(base: HilConfig, sc: Scenario, record_dir: str) -> dict:
     cfg = _config(base, sc.injection)
     P = cfg.turret.period_s
-    clock_t = [0.0]
-
-    def clock():
-        return clock_t[0]
-
-    sim_end, host_end = bus_pair()
-    sim = SimulatedTurret(cfg.turret, cfg.sim, sim_end, lockstep=True, clock=clock)
-    sim_end.start(sim.on_frame)
+    clock = [0.0]   # the recorder is made before the co-simulation whose clock it reads
     recorder = Recorder(record_dir, "".join(c if c.isalnum() else "_" for c in sc.name)[:40], {},
-                        clock=lambda: 1e9 + clock_t[0])
-    daemon = Daemon(cfg, host_end, clock=clock, port=_RecordingPort(recorder, clock), trace_s=1.0)
-    daemon.start()
+                        clock=lambda: 1e9 + clock[0])
+    cs = CoSim(cfg, port=_RecordingPort(recorder, lambda: clock[0]))
+    daemon, sim = cs.daemon, cs.sim
     names = [a.name for a in daemon.axes]
-    sim._send_readings(0)
-    host_end.pump(0.0)
-    daemon.wait_for_devices(1.0, lockstep=False)
-    sim_end.pump(0.0)
     daemon.enable_all()
     for cmd in (C.Move(axis="az", position_rad=AZ_MOVE_RAD, relative=True, rate_rad_s=AZ_RATE),
                 C.Move(axis="el", position_rad=EL_TARGET, rate_rad_s=EL_RATE)):
@@ -174,33 +120,16 @@ def run_scenario(base: HilConfig, sc: Scenario, record_dir: str) -> dict:
             assert reply["ok"], reply
     n_inject = int(round(T_INJECT / P))
     n_end = n_inject + int(round(T_AFTER / P))
-    alive, frozen_until = True, -1
+    # The daemon runs no cycle from the injection on when it dies, or until it resumes.
+    resume = n_end + 1 if sc.daemon == "death" else (n_inject + int(round(sc.freeze_s / P)) if sc.daemon
+                                                      else n_inject)
     on_log: list[list[bool]] = []
     pos_log: list[list[float]] = []
-    freeze_started = None
     for k in range(1, n_end + 1):
-        t = k * P
-        clock_t[0] = t
-        sim.step(t)
-        sim._send_readings(k)
-        host_end.pump(t)
-        if k == n_inject:
-            if sc.daemon == "death":
-                alive = False
-            elif sc.daemon == "freeze":
-                frozen_until = k + int(round(sc.freeze_s / P))
-                freeze_started = t
-            elif sc.command is not None:
-                daemon.t_now = t
-                daemon.handle(sc.command)
-        if alive and k >= frozen_until:
-            if freeze_started is not None and k == frozen_until:
-                daemon.t_now = t
-                daemon.note_missed(frozen_until - n_inject, sc.freeze_s)
-                daemon.cycle(t, sc.freeze_s, t, int(sc.freeze_s * 1e9))
-            else:
-                daemon.cycle(t, P, t, 0)
-        sim_end.pump(t)
+        clock[0] = k * P
+        down = sc.daemon is not None and n_inject <= k < resume
+        cs.step(cycle=not down, missed=resume - n_inject if sc.daemon and k == resume else 0,
+                command=sc.command if k == n_inject else None)
         on_log.append([sim.driver_output_on(j) for j in range(len(names))])
         pos_log.append([sim.plant.axes[j].position_rad for j in range(len(names))])
     recorder.close()

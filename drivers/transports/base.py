@@ -8,6 +8,9 @@ from typing import Callable
 
 FrameCallback = Callable[[float, int, bytes], None]
 
+CAN_ERR_BUSOFF = 0x040      # error-frame class bits, as linux/can/error.h has them
+CAN_ERR_RESTARTED = 0x100
+
 
 @dataclass
 class TransportStats:
@@ -86,10 +89,10 @@ class Transport:
         st = self.stats
         st.rx_errors += 1
         st.error_frames += 1
-        if flags & 0x040:
+        if flags & CAN_ERR_BUSOFF:
             st.bus_off = True
             st.last_error = "bus-off"
-        if flags & 0x100:
+        if flags & CAN_ERR_RESTARTED:
             st.bus_off = False
 
     def close(self) -> None:

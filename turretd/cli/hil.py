@@ -102,9 +102,14 @@ def summary(result: dict) -> str:
     return "\n".join(lines)
 
 
-KINDS = ("drop", "burst", "silence", "delay", "corrupt_crc", "corrupt_length", "corrupt_counter", "stuck",
-         "encoder_jump", "gyro_bias", "driver_overcurrent", "driver_overtemp", "driver_bus_voltage",
-         "bus_off", "death", "freeze")
+def _kinds() -> tuple[str, ...]:
+    import typing
+
+    from ..config.schema import InjectionConfig
+    return typing.get_args(typing.get_type_hints(InjectionConfig)["kind"])
+
+
+KINDS = _kinds()
 
 
 @click.command("inject")

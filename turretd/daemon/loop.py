@@ -447,8 +447,10 @@ class Daemon:
                                             f"than {self.cfg.loop.link_errors_max} within "
                                             f"{self.cfg.loop.link_errors_window_s:g} s")
 
-    def note_missed(self, missed: int, dt: float) -> None:
-        """Missed cycles (real time): beyond the overrun budget is a turret fault."""
+    def note_missed(self, missed: int, dt: float, t: float) -> None:
+        """Missed cycles (real time) before the cycle at loop time ``t``: beyond the overrun
+        budget is a turret fault, stamped ``t``."""
+        self.t_now = t
         self.missed_cycles += missed
         tripped = self._overrun_bucket.add(missed, dt)
         self.max_overrun_level = max(self.max_overrun_level, self._overrun_bucket.level)
@@ -673,9 +675,9 @@ class Daemon:
         while True:
             wake = timer.wait()
             dt = (wake.woke_ns - prev) / 1e9
-            self.note_missed(wake.missed, dt)
             prev = wake.woke_ns
             t = wake.index * self.period_s
+            self.note_missed(wake.missed, dt, t)
             if rest_until is None and self._done(t, stop):
                 rest_until = t + self._begin_rest()
             if rest_until is not None and (self._at_rest() or t >= rest_until):
