@@ -7,6 +7,7 @@ PYTHON ?= python3
 VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.installed
+JS_STAMP = tests/js/node_modules/.installed
 
 .PHONY: venv test demo paper bench clean
 
@@ -15,9 +16,14 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[test]'
 	touch $(STAMP)
 
+# The MCAP readers Foxglove uses, for tests/test_foxglove.py (skipped without npm).
+$(JS_STAMP): tests/js/package.json tests/js/package-lock.json
+	@if command -v npm >/dev/null; then \
+	  npm ci --prefix tests/js --no-audit --no-fund && touch $(JS_STAMP); fi
+
 venv: $(STAMP)
 
-test: $(STAMP)
+test: $(STAMP) $(JS_STAMP)
 	$(PY) -m pytest -q
 
 demo: $(STAMP)

@@ -2,7 +2,8 @@
 
 The same msgspec Structs give the Zenoh payloads (JSON), the MCAP messages (``json``
 encoding with ``jsonschema`` schemas, which Foxglove reads) and the schemas served on
-``turret/<name>/schema/<kind>``. Units are in the field names.
+``turret/<name>/schema/<kind>``. Units are in the field names. :func:`json_schema` gives
+each schema in the shape Foxglove's JSON-schema parser takes (``tests/test_foxglove.py``).
 
 The ring carries these as flat tuples of floats (:data:`STATE_FIELDS` per axis).
 """
@@ -101,6 +102,8 @@ class RawFrame(msgspec.Struct, kw_only=True):
 
 
 class ConfigSnapshot(msgspec.Struct, kw_only=True):
+    """The effective configuration (recorded once at the start of every file)."""
+
     t_s: float
     config: dict
 
@@ -110,7 +113,91 @@ SCHEMAS = {"axis_state": AxisState, "loop_timing": LoopTiming, "timing_summary":
 
 
 def json_schema(kind: str) -> dict:
-    return msgspec.json.schema(SCHEMAS[kind])
+    """The JSON schema of record ``kind``, in the shape Foxglove (Studio, Lichtblick) parses.
+
+    Their ``parseJsonSchema`` wants ``"type": "object"`` at the top and, for every property,
+    a plain ``"type"`` of ``boolean``/``string``/``number``/``integer``/``object``/``array``
+    (arrays: ``items`` with one of those types); it follows no ``$ref`` and reads no
+    ``anyOf``, no ``"type": [...]`` list and no ``"null"``. So the schema msgspec makes is
+    rewritten generically: ``$ref`` inlined (no ``$defs``), ``X | None`` given as ``X`` (the
+    field stays out of ``required`` and keeps ``"default": null``), untyped ``enum``/``const``
+    given their type, homogeneous tuples given ``items``. ``dict`` fields stay
+    ``{"type": "object"}``, which it takes as an object with no declared fields. A field
+    type it cannot express (``Any``, other unions, recursion) raises ``ValueError``.
+
+    A payload holding ``null`` in an optional field (``Event.axis``) therefore does not
+    validate strictly against its schema: no schema shape both passes that parser and
+    admits ``null`` in a typed field.
+    """
+    return _foxglove_schema(msgspec.json.schema(SCHEMAS[kind]), kind)
+
+
+_SCHEMA_LISTS = ("anyOf", "oneOf", "allOf", "prefixItems")
+_SCHEMA_VALUES = ("items", "additionalProperties", "not")
+_SCHEMA_MAPS = ("properties", "patternProperties")
+_JSON_TYPES = ((bool, "boolean"), (int, "integer"), (float, "number"), (str, "string"))
+
+
+def _json_type(value) -> str | None:
+    for t, name in _JSON_TYPES:  # bool before int: True is an int
+        if isinstance(value, t):
+            return name
+    return None
+
+
+def _foxglove_schema(root: dict, kind: str) -> dict:
+    defs = root.get("$defs", {})
+
+    def convert(node, where: str, seen: tuple):
+        if not isinstance(node, dict):
+            return node  # true/false schemas
+        out = {}
+        for key, value in node.items():
+            if key in ("$ref", "$defs"):
+                continue
+            if key in _SCHEMA_MAPS:
+                out[key] = {k: convert(v, f"{where}.{k}", seen) for k, v in value.items()}
+            elif key in _SCHEMA_LISTS:
+                out[key] = [convert(v, where, seen) for v in value]
+            elif key in _SCHEMA_VALUES:
+                out[key] = convert(value, where, seen)
+            else:
+                out[key] = value  # annotations and data: title, description, default, enum, ...
+        ref = node.get("$ref")
+        if ref is not None:
+            name = ref.rsplit("/", 1)[-1]
+            if not ref.startswith("#/$defs/") or name not in defs:
+                raise ValueError(f"{kind}: {where}: cannot inline $ref {ref!r}")
+            if name in seen:
+                raise ValueError(f"{kind}: {where}: recursive type {name} cannot be inlined")
+            out = {**convert(defs[name], where, seen + (name,)), **out}  # local keys (default) win
+        return normalise(out, where)
+
+    def normalise(node: dict, where: str) -> dict:
+        if "anyOf" in node:  # X | None → X
+            alts = [a for a in node.pop("anyOf") if a != {"type": "null"}]
+            if len(alts) != 1:
+                raise ValueError(f"{kind}: {where}: union {alts} has no Foxglove form")
+            node = {**alts[0], **node}
+        if "type" not in node:  # Literal[...] and enums: {"enum": [...]} without a type
+            values = node.get("enum", [node["const"]] if "const" in node else [])
+            types = {_json_type(v) for v in values}
+            if len(types) != 1 or None in types:
+                raise ValueError(f"{kind}: {where}: no plain JSON type (Any or mixed values)")
+            node["type"] = types.pop()
+        if node["type"] == "array" and not isinstance(node.get("items"), dict):
+            prefix = node.get("prefixItems", [])  # tuple[X, X]: one item schema for all
+            if not prefix or any(p != prefix[0] for p in prefix):
+                raise ValueError(f"{kind}: {where}: array items of mixed or unknown type")
+            node["items"] = prefix[0]
+        if not isinstance(node["type"], str):
+            raise ValueError(f"{kind}: {where}: type {node['type']!r} is not a single type")
+        return node
+
+    out = convert(root, kind, ())
+    if out.get("type") != "object":
+        raise ValueError(f"{kind}: the top level must be \"type\": \"object\", not {out.get('type')!r}")
+    return out
 
 
 def unflatten(record: tuple, axes: list[str], kinds: list[str]) -> tuple[LoopTiming, list[AxisState]]:
