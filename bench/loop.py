@@ -73,7 +73,7 @@ def _daemon(cfg: Path, port: int, tmp: Path, duration_s: float, telemetry: bool)
     extra = (["--zenoh-listen", f"tcp/127.0.0.1:{free_port()}", "--record-dir", str(tmp / "rec")]
              if telemetry else ["--no-zenoh", "--no-record"])
     run = subprocess.run([sys.executable, "-m", "turretd.cli.main", "run", "--config", str(cfg),
-                          "--port", str(port), "--realtime", "--result", str(res_path), *extra],
+                          "--port", str(port), "--realtime", "--profile", "--result", str(res_path), *extra],
                          capture_output=True, text=True, timeout=duration_s + 120)
     if run.returncode != 0:
         raise RuntimeError(f"daemon failed: {run.stderr.strip()}")

@@ -40,6 +40,15 @@ def _cli(*args, user=None, password=None, timeout=60):
     return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout, env=env)
 
 
+def _schema_replies(ep, user, password, kind="axis_state") -> list[dict]:
+    import zenoh
+
+    from turretd.telemetry.service import zenoh_config
+    with zenoh.open(zenoh_config([], [ep], mode="client", user=user, password=password)) as z:
+        return [json.loads(r.ok.payload.to_bytes())
+                for r in z.get(f"turret/geared-50kg/schema/{kind}", timeout=5.0) if r.ok is not None]
+
+
 def test_observers_watch_operators_command_strangers_cannot_connect(tmp_path):
     import zenoh
 
@@ -78,6 +87,14 @@ def test_observers_watch_operators_command_strangers_cannot_connect(tmp_path):
             z.declare_subscriber("turret/geared-50kg/az/state", lambda s: states.append(s))
             time.sleep(1.0)
         assert states, "the observer received no telemetry"
+        # Both roles may ask the payload schemas (turret/<name>/schema/<kind>).
+        for user, password in (("bob", "bob-secret"), ("alice", "alice-secret")):
+            replies = _schema_replies(ep, user, password)
+            assert len(replies) == 1 and replies[0]["type"] == "object" and "properties" in replies[0], (user, replies)
+        # schema/command: the requests with every field's declared range.
+        (cmd_schema,) = _schema_replies(ep, "alice", "alice-secret", kind="command")
+        rate = cmd_schema["$defs"]["Rate"]["properties"]
+        assert rate["rate_rad_s"]["maximum"] > 0 and "exclusiveMinimum" in json.dumps(rate["accel_rad_s2"])
         r = _cli("enable", "--axis", "az", "--endpoint", ep, user="bob", password="bob-secret")
         assert r.returncode == 2 and "may not be allowed to enable" in r.stderr
         r = _cli("estop", "--endpoint", ep, user="bob", password="bob-secret")

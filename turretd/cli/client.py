@@ -275,10 +275,30 @@ def _plot_live_step(r: dict, axis: str, path: str) -> None:
     plt.close(fig)
 
 
-@_command("config", "Print the daemon's effective configuration.")
-def config_cmd(c, as_json):
-    r = c.request("config")
+@click.group("config", invoke_without_command=True,
+             help="Print the running daemon's effective configuration; `config check FILE` validates a file "
+                  "offline and prints what the daemon would do with it.")
+@client_options
+@click.option("--json", "as_json", is_flag=True, help="print the reply as JSON")
+@click.pass_context
+def config_cmd(ctx, endpoints, name, user, password_file, as_json):
+    if ctx.invoked_subcommand is not None:
+        return
+    try:
+        with _client(endpoints, name, user, password_file) as c:
+            r = c.request("config")
+    except TurretdError as err:
+        click.echo(f"turretd: error: {err}", err=True)
+        sys.exit(2)
     _emit(r, as_json, json.dumps(r.get("config"), indent=2, default=float) if r.get("ok") else None)
+
+
+def _add_config_subcommands() -> None:
+    from .config_check import check_cmd
+    config_cmd.add_command(check_cmd)
+
+
+_add_config_subcommands()
 
 
 COMMANDS = [config_cmd, status_cmd, enable_cmd, disable_cmd, stop_cmd, move_cmd, rate_cmd, gains_cmd, faults_cmd,
