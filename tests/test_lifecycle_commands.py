@@ -65,7 +65,7 @@ def daemon(geared):
     for k, ax in enumerate(d.axes):
         ax.devices.encoder.on_frame(0.0, catalogue().for_axis("ENC_POS", k).pack((0.0, 0), 0))
         ax.devices.gyro.on_frame(0.0, catalogue().for_axis("GYRO_RATE", k).pack((0.0, 0), 0))
-        ax.lifecycle.sensors_live()
+    d.arm_now()
     return d
 
 
@@ -78,7 +78,7 @@ def test_moves_are_refused_until_enabled_and_beyond_the_limits(daemon):
         "ok": False, "reason": "el: move is not allowed while the axis is idle"}
     assert ask(daemon, "enable", axis="el")["ok"]
     r = ask(daemon, "move", axis="el", position_rad=2.0)
-    assert r == {"ok": False, "reason": "2 rad is above the el limit 1.5 rad"}
+    assert r == {"ok": False, "reason": "2 rad is above the el limit 1.5 rad", "field": "position_rad"}
     r = ask(daemon, "move", axis="el", position_rad=0.1, rate_rad_s=5.0)
     assert not r["ok"] and "rate 5 rad/s outside (0, 2]" in r["reason"]
     assert ask(daemon, "move", axis="el", position_rad=0.1) == {"ok": True, "target_rad": 0.1}

@@ -20,8 +20,8 @@ class ReferenceGenerator:
                  "_rate_lim", "_accel_lim")
 
     def __init__(self, position: float, rate_max: float, accel_max: float):
-        if not (rate_max > 0 and accel_max > 0):
-            raise ValueError(f"rate and acceleration limits must be > 0, got {rate_max}, {accel_max}")
+        if not (0 < rate_max < math.inf and 0 < accel_max < math.inf):
+            raise ValueError(f"rate and acceleration limits must be finite and > 0, got {rate_max}, {accel_max}")
         self.rate_max, self.accel_max = rate_max, accel_max
         self._rate_lim, self._accel_lim = rate_max, accel_max
         self.hold(position)
@@ -33,27 +33,56 @@ class ReferenceGenerator:
         self.mode = HOLD
         self.done = True
 
+    def rebase(self, position: float, rate: float) -> None:
+        """Continue from where the axis really is, ``position`` [rad] at ``rate`` [rad/s] (a
+        measurement: limited to the rate limit), when the reference was stepped (a step test)
+        and a smooth command takes over; call :meth:`move_to`, :meth:`jog` or :meth:`stop` next.
+        ValueError, unchanged, if either is not finite."""
+        if not (math.isfinite(position) and math.isfinite(rate)):
+            raise ValueError(f"position and rate must be finite, got {position}, {rate}")
+        self.hold(position)
+        self.rate = max(-self.rate_max, min(self.rate_max, rate))
+
     def move_to(self, target: float, rate_max: float | None = None, accel_max: float | None = None) -> None:
-        """Go to ``target`` [rad], no faster than the limits (each at most the configured one)."""
+        """Go to ``target`` [rad], no faster than the limits (each at most the configured one).
+
+        ValueError, with the generator unchanged, for a non-finite target or a limit that is
+        not finite, not > 0 or above the configured one (never clipped: the daemon refuses
+        such commands before they get here)."""
+        if not math.isfinite(target):
+            raise ValueError(f"move target must be finite, got {target}")
+        limits = self._checked(rate_max, accel_max)
         self.target = target
         self.mode = MOVE
         self.done = False
-        self._limits(rate_max, accel_max)
+        self._rate_lim, self._accel_lim = limits
 
     def jog(self, rate: float, accel_max: float | None = None) -> None:
-        """Turn at ``rate`` [rad/s] until told otherwise."""
+        """Turn at ``rate`` [rad/s] until told otherwise. ValueError, with the generator
+        unchanged, for a non-finite rate, one beyond the rate limit, or a bad ``accel_max``."""
+        if not (math.isfinite(rate) and abs(rate) <= self.rate_max):
+            raise ValueError(f"jog rate must be finite and within ±{self.rate_max:g} rad/s, got {rate}")
+        limits = self._checked(None, accel_max)
         self.target_rate = rate
         self.mode = JOG
         self.done = False
-        self._limits(None, accel_max)
+        self._rate_lim, self._accel_lim = limits
 
     def stop(self) -> None:
         """Decelerate to rest at the acceleration limit, then hold there."""
         self.jog(0.0)
 
+    def _checked(self, rate_max, accel_max) -> tuple[float, float]:
+        """The (rate, acceleration) limits of a move or jog: the configured ones where None."""
+        for name, value, top in (("rate", rate_max, self.rate_max), ("acceleration", accel_max, self.accel_max)):
+            if value is not None and not (0 < value <= top):   # also refuses nan (and inf > top)
+                raise ValueError(f"{name} limit must be finite, > 0 and at most {top:g}, got {value}")
+        return (self.rate_max if rate_max is None else rate_max,
+                self.accel_max if accel_max is None else accel_max)
+
     def _limits(self, rate_max, accel_max) -> None:
-        self._rate_lim = min(self.rate_max, rate_max) if rate_max else self.rate_max
-        self._accel_lim = min(self.accel_max, accel_max) if accel_max else self.accel_max
+        """Set the limits of the current motion (ValueError as :meth:`_checked`)."""
+        self._rate_lim, self._accel_lim = self._checked(rate_max, accel_max)
 
     def update(self, dt: float) -> float:
         """Advance by ``dt`` [s]; return the reference position [rad]."""

@@ -1,19 +1,57 @@
 """The command API: typed requests, validated, applied by the loop at a cycle boundary.
 
 Requests arrive as JSON on ``turret/<name>/cmd/<verb>`` (the verb is the last key
-segment). They are decoded into the structs below (wrong or unknown fields are refused
-with the key path) in the telemetry process. The loop checks them against the axis's
-lifecycle and limits and applies them. Every reply is ``{"ok": true, …}`` or
-``{"ok": false, "reason": "…"}``. A command outside the configured limits is refused,
-never clipped.
+segment). They are decoded into the structs below in the telemetry process: wrong or
+unknown fields, and numbers outside the static range declared on each field (the
+``Meta`` below, which ``msgspec.json.schema(Command)`` shows), are refused with the field's
+path. The loop then checks them against the axis's lifecycle, and against the axis's own
+limits (:mod:`turretd.daemon.validate`), and applies them. Every reply is
+``{"ok": true, …}`` or ``{"ok": false, "reason": "…"}``, with ``"field": "<path>"`` when a
+field is to blame. A command outside the limits is refused, never clipped.
+
+Parsing cannot escape: a payload of more than :data:`MAX_PAYLOAD` bytes, nested deeper than
+:data:`MAX_DEPTH`, not UTF-8, not JSON or not an object is refused with the reason, and any
+error of the decoder becomes a :class:`CommandError` (a ValueError).
 """
 
 from __future__ import annotations
 
 import math
-from typing import Union
+import re
+from typing import Annotated, Union
 
 import msgspec
+from msgspec import Meta
+
+# Static ranges, for every axis (the per-axis checks in validate.py are tighter).
+POSITION_MAX_RAD = 1000.0      # |position| and |amplitude|: 159 turns, beyond any turret's travel
+RATE_MAX_RAD_S = 100.0         # 955 rpm at the load: far beyond any turret's rate limit
+ACCEL_MAX_RAD_S2 = 1e4
+DURATION_MAX_S = 600.0         # a step test
+KP_MAX = 1e4                   # V/rad (paper structure) or (rad/s)/rad (cascade)
+KI_MAX = 1.0                   # kI = T/TI per sample: TI at least one sample
+KD_MAX_S = 1.0                 # kD = TD [s]
+
+
+def _num(desc: str, **bounds) -> object:
+    return Annotated[float, Meta(description=desc, **bounds)]
+
+
+Position = _num("angle [rad]; per axis: within its position limits, or on an axis without them "
+                "|angle| <= 4π absolute and at most one turn (2π) from the reference relative",
+                ge=-POSITION_MAX_RAD, le=POSITION_MAX_RAD)
+MoveRate = _num("rate limit of this move [rad/s], in (0, the axis's rate limit]", gt=0, le=RATE_MAX_RAD_S)
+JogRate = _num("jog rate [rad/s], |rate| <= the axis's rate limit", ge=-RATE_MAX_RAD_S, le=RATE_MAX_RAD_S)
+Accel = _num("acceleration limit [rad/s²], in (0, the axis's accel_max_rad_s2]; never clipped",
+             gt=0, le=ACCEL_MAX_RAD_S2)
+Amplitude = _num("step size [rad], non-zero; the target within the axis's limits, or on an axis "
+                 "without them at most one turn (2π)", ge=-POSITION_MAX_RAD, le=POSITION_MAX_RAD)
+Duration = _num("how long the step's response is recorded [s]", gt=0, le=DURATION_MAX_S)
+Band = _num("settling band, fraction of the step", gt=0, lt=1)
+Kp = _num("proportional gain kP [V/rad (paper) or (rad/s)/rad (cascade)]; per axis: in the "
+          "cascade at most half the rate loop's bandwidth 2π·control.rate.bandwidth_hz", gt=0, le=KP_MAX)
+Ki = _num("integral gain kI = T/TI, per sample", ge=0, le=KI_MAX)
+Kd = _num("derivative time kD = TD [s] (PID only)", ge=0, le=KD_MAX_S)
 
 
 class _Cmd(msgspec.Struct, forbid_unknown_fields=True, kw_only=True, tag_field="verb"):
@@ -38,16 +76,16 @@ class Disable(_Cmd, tag="disable"):
 
 class Move(_Cmd, tag="move"):
     axis: str
-    position_rad: float
+    position_rad: Position
     relative: bool = False
-    rate_rad_s: float | None = None      # at most the axis's limit
-    accel_rad_s2: float | None = None
+    rate_rad_s: MoveRate | None = None   # at most the axis's limit
+    accel_rad_s2: Accel | None = None
 
 
 class Rate(_Cmd, tag="rate"):
     axis: str
-    rate_rad_s: float
-    accel_rad_s2: float | None = None
+    rate_rad_s: JogRate
+    accel_rad_s2: Accel | None = None
 
 
 class Stop(_Cmd, tag="stop"):
@@ -56,18 +94,18 @@ class Stop(_Cmd, tag="stop"):
 
 class Step(_Cmd, tag="step"):
     axis: str
-    amplitude_rad: float
-    duration_s: float = 5.0
-    settling_band: float = 0.02
+    amplitude_rad: Amplitude
+    duration_s: Duration = 5.0
+    settling_band: Band = 0.02
     trace: bool = False  # include time, position, reference and command samples in the reply
 
 
 class Gains(_Cmd, tag="gains"):
     axis: str
     controller: str | None = None
-    kp: float | None = None
-    ki: float | None = None
-    kd: float | None = None
+    kp: Kp | None = None
+    ki: Ki | None = None
+    kd: Kd | None = None
 
 
 class ClearFaults(_Cmd, tag="clear_faults"):
@@ -87,31 +125,102 @@ Command = Union[Status, Config, Enable, Disable, Move, Rate, Stop, Step, Gains, 
 VERBS = ("status", "config", "enable", "disable", "move", "rate", "stop", "step", "gains",
          "clear_faults", "faults", "estop")
 MAX_PAYLOAD = 4096
+MAX_DEPTH = 8          # nesting of arrays and objects; a command needs 1
+WHOLE = "$"            # the field of a refusal that is about the whole request
+STRUCTS = {cls.__struct_config__.tag: cls for cls in Command.__args__}
+_OPEN, _CLOSE, _QUOTE, _BACKSLASH = frozenset(b"[{"), frozenset(b"]}"), 0x22, 0x5C
+_FIELD = re.compile(r"- at `\$\.([^`]+)`$|field `([^`]+)`")
+
+
+class CommandError(ValueError):
+    """A refused request: ``str()`` is the reason; ``field`` the path of the bad field, if any."""
+
+    def __init__(self, reason: str, field: str | None = None):
+        super().__init__(reason)
+        self.field = field
+
+    def reply(self) -> dict:
+        return refuse(str(self), self.field)
+
+
+def nesting_depth(payload: bytes, limit: int = MAX_DEPTH) -> int:
+    """How deep the arrays and objects of ``payload`` nest (brackets inside JSON strings do
+    not count), scanning the bytes without decoding them; stops once beyond ``limit``."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for b in payload:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif b == _BACKSLASH:
+                escaped = True
+            elif b == _QUOTE:
+                in_string = False
+        elif b == _QUOTE:
+            in_string = True
+        elif b in _OPEN:
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+                if deepest > limit:
+                    break
+        elif b in _CLOSE:
+            depth -= 1
+    return deepest
 
 
 def parse(verb: str, payload: bytes) -> Command:
-    """A request from its verb and JSON payload; ValueError with the reason if it is bad."""
+    """A request from its verb and JSON payload; :class:`CommandError` (a ValueError) with
+    the reason, and the field where one is to blame, if it is bad. Never anything else."""
     if verb not in VERBS:
-        raise ValueError(f"unknown command {verb!r}; commands: {', '.join(VERBS)}")
+        raise CommandError(f"unknown command {str(verb)[:40]!r}; commands: {', '.join(VERBS)}", "verb")
+    if isinstance(payload, str):
+        payload = payload.encode("utf-8", "surrogatepass")
+    if not isinstance(payload, (bytes, bytearray, memoryview)):
+        raise CommandError(f"request must be bytes, got {type(payload).__name__}", WHOLE)
+    payload = bytes(payload)
     if len(payload) > MAX_PAYLOAD:
-        raise ValueError(f"request of {len(payload)} bytes; at most {MAX_PAYLOAD}")
+        raise CommandError(f"request of {len(payload)} bytes; at most {MAX_PAYLOAD}", WHOLE)
+    if payload.count(b"[") + payload.count(b"{") > MAX_DEPTH and nesting_depth(payload) > MAX_DEPTH:
+        raise CommandError(f"request nested more than {MAX_DEPTH} deep", WHOLE)
     try:
-        obj = msgspec.json.decode(payload) if payload.strip() else {}
-    except msgspec.DecodeError as err:
-        raise ValueError(f"request is not JSON: {err}") from None
-    if not isinstance(obj, dict):
-        raise ValueError("request must be a JSON object")
-    obj["verb"] = verb
+        payload.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise CommandError(f"request is not UTF-8: {err.reason} at byte {err.start}", WHOLE) from None
+    if not payload.strip():
+        payload = b"{}"
     try:
-        cmd = msgspec.convert(obj, Command)
+        cmd = msgspec.json.decode(payload, type=STRUCTS[verb])
     except msgspec.ValidationError as err:
-        raise ValueError(str(err).replace("$.", "")) from None
-    for name in ("position_rad", "rate_rad_s", "accel_rad_s2", "amplitude_rad", "duration_s", "kp", "ki", "kd"):
+        msg = str(err)
+        if msg.startswith("Expected `object`, got"):
+            raise CommandError(f"request must be a JSON object ({msg.lower()[:60]})", WHOLE) from None
+        m = _FIELD.search(msg)
+        raise CommandError(msg.replace("$.", ""), (m.group(1) or m.group(2)) if m else WHOLE) from None
+    except msgspec.DecodeError as err:
+        raise CommandError(f"request is not JSON: {err}", WHOLE) from None
+    except RecursionError:
+        raise CommandError("request is nested too deep", WHOLE) from None
+    except Exception as err:  # nothing from the decoder may escape as anything else
+        raise CommandError(f"request could not be decoded: {type(err).__name__}: {err}", WHOLE) from None
+    for name in ("position_rad", "rate_rad_s", "accel_rad_s2", "amplitude_rad", "duration_s",
+                 "settling_band", "kp", "ki", "kd"):
         v = getattr(cmd, name, None)
         if isinstance(v, float) and not math.isfinite(v):
-            raise ValueError(f"{name} must be finite")
+            raise CommandError(f"{name} must be finite", name)
     return cmd
 
 
-def refuse(reason: str) -> dict:
-    return {"ok": False, "reason": reason}
+def request_schema() -> dict:
+    """The JSON schema of every request (served on ``turret/<name>/schema/command``), with
+    each field's declared range: the same ranges :func:`parse` enforces. Per-axis limits
+    (positions, rates and accelerations of that axis) come on top: see
+    :mod:`turretd.daemon.validate` and ``status`` (``axes.<name>.limits``)."""
+    return msgspec.json.schema(Command)
+
+
+def refuse(reason: str, field: str | None = None) -> dict:
+    """A refusal: ``{"ok": false, "reason": …}``, with ``"field": <path>`` if one is to blame."""
+    if field is None:
+        return {"ok": False, "reason": reason}
+    return {"ok": False, "reason": reason, "field": field}

@@ -1,0 +1,283 @@
+"""Per-axis checks of a command, before the loop applies it: pure (no I/O, no state changed).
+
+The request's JSON has already been decoded into a struct of :mod:`turretd.daemon.commands`,
+whose fields carry static ranges (``msgspec.Meta``, shown by the command schema). Those hold
+for every axis; :func:`check` adds what depends on the axis: its configuration, its limits,
+its rate limit and where its reference generator is now. It returns None, or the refusal
+``{"ok": false, "reason": "…", "field": "<path>"}``. Nothing is ever clipped: a value outside
+its range is refused, and the reply says which field and why. :func:`static` re-checks the
+static ranges too (and finiteness), since a struct built in-process (the co-simulation,
+tests, the loop's own callers) is not checked by msgspec.
+
+The rules
+=========
+
+Every number must be finite. Then, per command:
+
+* **move**: the target is within ``[position_min_rad, position_max_rad]``. On an axis
+  without both limits (a ``continuous`` slip-ring azimuth, or an unlimited axis) an absolute
+  angle must satisfy ``|angle| <= CONTINUOUS_SPAN_RAD`` (4π: two turns either way; on a
+  continuous axis it is then reached the short way, so any angle is reachable with values in
+  ±π already; a value beyond ±4π is a unit error, such as degrees sent as radians, or
+  garbage), and a relative move may put the target at most ``RELATIVE_MAX_RAD`` (one turn,
+  2π) from the current reference: more than one turn is never needed to reach any angle.
+  ``rate_rad_s``, if given, in ``(0, rate limit]``; ``accel_rad_s2``, if given, in
+  ``(0, accel_max_rad_s2]``.
+* **rate** (jog): ``|rate_rad_s| <= rate limit``; ``accel_rad_s2`` as for a move; only on an
+  axis without position limits (jog a limited axis with moves).
+* **step**: ``amplitude_rad`` non-zero; the target (reference + amplitude) within the limits,
+  or, on an axis without both limits, ``|amplitude_rad| <= RELATIVE_MAX_RAD`` (one turn: a
+  step is a relative move without a profile; a turn is below the span of 4π and every
+  angle is reachable with it); ``duration_s`` in ``(0, 600]``; ``settling_band`` in ``(0, 1)``.
+* **gains**: ``controller`` one of :data:`turretd.control.build.CONTROLLERS` except
+  ``adaptive-literal`` (:data:`LIVE_CONTROLLERS`): the paper's adaptive law exactly as printed,
+  without its guards, is for offline studies (``turretd step --offline``); on geared-50kg's
+  elevation it ran away by 0.5 rad within 0.5 s of ``enable``, holding still, until
+  ``following_error`` latched. ``0 < kp <= kp_max``, ``0 <= ki <= ki_max``,
+  ``0 <= kd <= KD_MAX_S`` with:
+
+  - **cascade** (kP in (rad/s)/rad commands the rate loop): with the rate loop as the
+    first-order lag ``ω_r/(s + ω_r)`` it is designed for (``ω_r = 2π·control.rate.bandwidth_hz``;
+    the adaptive law's inverse model assumes the same), the position loop is
+    ``s² + ω_r·s + kP·ω_r``, damping ``ζ = ½·√(ω_r/kP)``. ``kP <= ω_r/2`` keeps
+    ``ζ >= 1/√2`` (no resonant peak); at ``kP = ω_r`` ζ is 0.5 (16 % overshoot of every
+    move) and the loops no longer separate. geared-50kg: az ω_r = 94 rad/s, kP at most 47
+    (configured 12); el ω_r = 126, at most 63.
+  - **paper** (kP in V/rad drives the bridge directly): ``KP_PAPER_MAX = 1e4 V/rad``, a
+    generous bound: at 24 V the output saturates beyond 2.4 mrad of error, so above it the
+    law is a relay for all but sub-milliradian errors (the paper's gains are 1-100 V/rad).
+  - **cascade kI**: the law is ``kP·(e + kI·Σe)``, a PI whose zero is at ``ω_z = kI/T``
+    (T the loop period). Its crossover is about kP (the position loop is ``kP/s``): the zero
+    must stay an octave below it, ``ω_z <= kP/2``, i.e. ``kI <= KI_CASCADE_FRACTION·kP·T``
+    (phase margin about 63° less the rate loop's lag), checked on the kP and kI in effect
+    after the change. geared-50kg (kP 12, T 1 ms): kI at most 0.006 (configured 2e-4). In
+    the co-simulation kI 0.008 still settled a 0.3 rad step, 0.01 hunted ±0.15 rad, and
+    0.3 or 1 made an axis wander 50-70 mrad holding still after ``enable``.
+  - **paper kI** per sample at most 1 (the integral time at least one sample).
+  - ``kD = TD`` at most 1 s (at a 1 ms period that already multiplies one encoder count by
+    1000 in the derivative term).
+
+  Every bound is also capped by the static range of its field.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from typing import NamedTuple
+
+import msgspec
+
+from turretd.config.schema import AxisConfig, LimitsConfig
+from turretd.control.build import CONTROLLERS
+from turretd.control.trajectory import MOVE
+
+from . import commands as C
+from .guards import nearest_equivalent
+
+TWO_PI = 2.0 * math.pi
+CONTINUOUS_SPAN_RAD = 2.0 * TWO_PI   # |absolute angle| on an axis without both limits
+RELATIVE_MAX_RAD = TWO_PI            # relative move (target from the reference) and step there
+KP_CASCADE_FRACTION = 0.5            # cascade kP at most this x ω_r = 2π·control.rate.bandwidth_hz
+KP_PAPER_MAX = 1e4                   # V/rad
+KI_MAX = C.KI_MAX                    # per sample
+KI_CASCADE_FRACTION = 0.5            # cascade kI at most this x kP·T: the PI zero an octave below kP
+LIVE_CONTROLLERS = tuple(c for c in CONTROLLERS if c != "adaptive-literal")
+KD_MAX_S = C.KD_MAX_S
+DURATION_MAX_S = C.DURATION_MAX_S
+
+RULES = [
+    "Every number finite; the static ranges of the fields are in the command schema "
+    "(`msgspec.json.schema(Command)`, the `Meta` in `turretd/daemon/commands.py`).",
+    f"Requests: at most {C.MAX_PAYLOAD} bytes, nested at most {C.MAX_DEPTH} deep, UTF-8, a JSON object; anything else is "
+    "refused with the reason (field `$`: the whole request).",
+    "`move`: the target within `position_min_rad`/`position_max_rad`; on an axis without both limits "
+    "(a continuous azimuth) |absolute angle| <= 4π, and a relative move puts the target at most one "
+    "turn (2π) from the reference; `rate_rad_s` in (0, rate limit]; `accel_rad_s2` in "
+    "(0, `accel_max_rad_s2`].",
+    "`rate`: |`rate_rad_s`| <= the rate limit; `accel_rad_s2` in (0, `accel_max_rad_s2`]; only on an "
+    "axis without position limits.",
+    "`step`: `amplitude_rad` non-zero, the target within the limits (without both limits: "
+    "|amplitude| <= 2π); `duration_s` in (0, 600]; `settling_band` in (0, 1).",
+    "`gains`: `controller` one of " + ", ".join(f"`{c}`" for c in LIVE_CONTROLLERS) + " "
+    "(`adaptive-literal`, the paper's law without guards, only offline); cascade "
+    "0 < `kp` <= ω_r/2 with ω_r = 2π·`control.rate.bandwidth_hz` (damping of the position loop "
+    "at least 1/√2) and 0 <= `ki` <= kP·T/2 (the PI zero an octave below the loop's crossover; "
+    "T the loop period); paper 0 < `kp` <= 1e4 V/rad and 0 <= `ki` <= 1 per sample; "
+    "0 <= `kd` <= 1 s.",
+    "A refusal is `{\"ok\": false, \"reason\": …, \"field\": <path>}`: nothing is clipped.",
+]
+
+
+class GeneratorView(NamedTuple):
+    """What :func:`check` reads of a reference generator (a stand-in for one about to be rebased)."""
+
+    position: float
+    target: float
+    mode: str
+
+
+def _bounded(lim: LimitsConfig) -> bool:
+    """True if the axis has both position limits (then they, not the spans, bound targets)."""
+    return not lim.continuous and lim.position_min_rad is not None and lim.position_max_rad is not None
+
+
+def in_limits(name: str, lim: LimitsConfig, target: float) -> str | None:
+    """Why ``target`` is outside the axis's position limits, or None."""
+    if not math.isfinite(target):
+        return f"target {target} rad is not finite"
+    if lim.position_min_rad is not None and target < lim.position_min_rad:
+        return f"{target:.6g} rad is below the {name} limit {lim.position_min_rad:g} rad"
+    if lim.position_max_rad is not None and target > lim.position_max_rad:
+        return f"{target:.6g} rad is above the {name} limit {lim.position_max_rad:g} rad"
+    return None
+
+
+def move_target(cmd, lim: LimitsConfig, gen) -> float:
+    """Where a move goes: relative to the current target (while moving) or the reference; an
+    absolute angle on a continuous axis the short way from the reference."""
+    if cmd.relative:
+        return cmd.position_rad + (gen.target if gen.mode == MOVE else gen.position)
+    if lim.continuous:
+        return nearest_equivalent(gen.position, cmd.position_rad)
+    return cmd.position_rad
+
+
+def kp_max(axis: AxisConfig, structure: str | None = None) -> float:
+    """The largest kP the axis takes (see the module's docstring)."""
+    if (structure or axis.control.structure) == "cascade":
+        return min(C.KP_MAX, KP_CASCADE_FRACTION * TWO_PI * axis.control.rate.bandwidth_hz)
+    return min(C.KP_MAX, KP_PAPER_MAX)
+
+
+@lru_cache(maxsize=None)
+def _ranges(cls) -> tuple:
+    """(field, gt, ge, lt, le, optional) of every float field of a command struct."""
+    mi = msgspec.inspect
+
+    def bare(t):  # a description in the Meta wraps the type in Metadata
+        return t.type if isinstance(t, mi.Metadata) else t
+
+    out = []
+    for f in mi.type_info(cls).fields:
+        t, optional = bare(f.type), False
+        if isinstance(t, mi.UnionType):
+            optional = any(isinstance(u, mi.NoneType) for u in t.types)
+            floats = [bare(u) for u in t.types if isinstance(bare(u), mi.FloatType)]
+            t = floats[0] if floats else None
+        if isinstance(t, msgspec.inspect.FloatType):
+            out.append((f.name, t.gt, t.ge, t.lt, t.le, optional))
+    return tuple(out)
+
+
+def static(cmd) -> dict | None:
+    """Every float field of ``cmd`` a finite number within the range declared on its struct."""
+    for name, gt, ge, lt, le, optional in _ranges(type(cmd)):
+        v = getattr(cmd, name)
+        if v is None and optional:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            return C.refuse(f"{name} must be a number, got {type(v).__name__}", name)
+        if not math.isfinite(v):
+            return C.refuse(f"{name} must be finite, got {v}", name)
+        for bound, ok, op in ((gt, lambda b: v > b, ">"), (ge, lambda b: v >= b, ">="),
+                              (lt, lambda b: v < b, "<"), (le, lambda b: v <= b, "<=")):
+            if bound is not None and not ok(bound):
+                return C.refuse(f"{name} {v:g} must be {op} {bound:g}", name)
+    return None
+
+
+def _accel(cmd, lim: LimitsConfig) -> dict | None:
+    a = cmd.accel_rad_s2
+    if a is not None and not 0 < a <= lim.accel_max_rad_s2:
+        return C.refuse(f"acceleration {a:g} rad/s² outside (0, {lim.accel_max_rad_s2:g}]", "accel_rad_s2")
+    return None
+
+
+def ki_max(axis: AxisConfig, kp: float, period_s: float | None, structure: str | None = None) -> float:
+    """The largest kI the axis takes with ``kp`` at loop period ``period_s`` (see above)."""
+    if (structure or axis.control.structure) == "cascade" and period_s:
+        return min(KI_MAX, KI_CASCADE_FRACTION * kp * period_s)
+    return KI_MAX
+
+
+def check(cmd, axis: AxisConfig, rate_limit: float, gen, structure: str | None = None,
+          name: str = "axis", period_s: float | None = None, choice=None) -> dict | None:
+    """None if ``cmd`` may be applied to the axis, else its refusal (with the field).
+
+    ``axis``: the axis's configuration; ``rate_limit``: its commanded-rate limit [rad/s];
+    ``gen``: its reference generator's state (``position``, ``target``, ``mode``: read only);
+    ``structure``: the controller structure running now (default: the configured one);
+    ``name``: the axis's name, for the reasons; ``period_s``: the loop period (gains: the
+    cascade kI bound, skipped if None); ``choice``: the gains in effect now
+    (:class:`~turretd.control.build.ControllerChoice`; None: the configured ones)."""
+    refusal = static(cmd)
+    if refusal is not None:
+        return refusal
+    verb = type(cmd).__struct_config__.tag
+    lim = axis.limits
+    if verb == "move":
+        bounded = _bounded(lim)
+        if not bounded and not cmd.relative and abs(cmd.position_rad) > CONTINUOUS_SPAN_RAD:
+            return C.refuse(f"{cmd.position_rad:g} rad is beyond ±{CONTINUOUS_SPAN_RAD:.6g} rad (±4π), the span "
+                            f"of absolute angles on {name}", "position_rad")
+        target = move_target(cmd, lim, gen)
+        if not bounded and cmd.relative and abs(target - gen.position) > RELATIVE_MAX_RAD:
+            return C.refuse(f"a relative move to {target:.6g} rad is {abs(target - gen.position):.6g} rad from "
+                            f"the {name} reference; at most {RELATIVE_MAX_RAD:.6g} rad (one turn)", "position_rad")
+        refusal = in_limits(name, lim, target)
+        if refusal:
+            return C.refuse(refusal, "position_rad")
+        if cmd.rate_rad_s is not None and not 0 < cmd.rate_rad_s <= rate_limit:
+            return C.refuse(f"rate {cmd.rate_rad_s:g} rad/s outside (0, {rate_limit:g}]", "rate_rad_s")
+        return _accel(cmd, lim)
+    if verb == "rate":
+        if abs(cmd.rate_rad_s) > rate_limit:
+            return C.refuse(f"rate {cmd.rate_rad_s:g} rad/s beyond the {name} limit {rate_limit:g} rad/s",
+                            "rate_rad_s")
+        if lim.position_min_rad is not None or lim.position_max_rad is not None:
+            return C.refuse(f"{name} has position limits: jog it with moves, not at a rate", "axis")
+        return _accel(cmd, lim)
+    if verb == "step":
+        amp = cmd.amplitude_rad
+        if amp == 0:
+            return C.refuse("a step needs a non-zero amplitude", "amplitude_rad")
+        if not _bounded(lim) and abs(amp) > RELATIVE_MAX_RAD:
+            return C.refuse(f"step of {amp:g} rad on {name}: at most {RELATIVE_MAX_RAD:.6g} rad (one turn)",
+                            "amplitude_rad")
+        refusal = in_limits(name, lim, gen.position + amp)
+        if refusal:
+            return C.refuse(refusal, "amplitude_rad")
+        if not 0 < cmd.duration_s <= DURATION_MAX_S:
+            return C.refuse(f"duration {cmd.duration_s:g} s outside (0, {DURATION_MAX_S:g}]", "duration_s")
+        if not 0 < cmd.settling_band < 1:
+            return C.refuse(f"settling band {cmd.settling_band:g} outside (0, 1)", "settling_band")
+        return None
+    if verb == "gains":
+        if cmd.controller is not None and cmd.controller not in LIVE_CONTROLLERS:
+            if cmd.controller in CONTROLLERS:
+                return C.refuse(f"controller {cmd.controller!r} (the paper's adaptive law without its guards) "
+                                "is for offline studies only (turretd step --offline)", "controller")
+            return C.refuse(f"controller must be one of {LIVE_CONTROLLERS}, got {cmd.controller!r}", "controller")
+        cascade = (structure or axis.control.structure) == "cascade"
+        if cmd.kp is not None:
+            top = kp_max(axis, structure)
+            if not 0 < cmd.kp <= top:
+                why = ("half the rate loop's bandwidth 2π·" f"{axis.control.rate.bandwidth_hz:g} Hz"
+                       if (structure or axis.control.structure) == "cascade" else "the paper structure's bound")
+                return C.refuse(f"kp {cmd.kp:g} outside (0, {top:.6g}] ({why})", "kp")
+        if cmd.ki is not None and not 0 <= cmd.ki <= KI_MAX:
+            return C.refuse(f"ki {cmd.ki:g} outside [0, {KI_MAX:g}] (per sample)", "ki")
+        if cascade and period_s:
+            base = axis.control.cascade
+            kp = cmd.kp if cmd.kp is not None else getattr(choice, "kp", None) or base.kp
+            ki = cmd.ki if cmd.ki is not None else (base.ki if getattr(choice, "ki", None) is None else choice.ki)
+            top = ki_max(axis, kp, period_s, structure)
+            if ki > top:
+                return C.refuse(f"ki {ki:g} with kp {kp:g} above {top:.6g} = kP·T/2 (T {period_s:g} s): the PI zero "
+                                "must stay an octave below the position loop's crossover",
+                                "ki" if cmd.ki is not None else "kp")
+        if cmd.kd is not None and not 0 <= cmd.kd <= KD_MAX_S:
+            return C.refuse(f"kd {cmd.kd:g} outside [0, {KD_MAX_S:g}] s", "kd")
+        return None
+    return None
