@@ -25,6 +25,7 @@ class LinkHealth:
     counter_gaps: int = 0   # frames missing between two received ones
     repeats: int = 0        # frames received twice (same counter)
     late: int = 0           # frames older than one already received (out of order): dropped
+    implausible: int = 0    # well-formed readings the loop rejected: a jump the axis cannot make
 
     @property
     def errors(self) -> int:
@@ -33,7 +34,7 @@ class LinkHealth:
     def as_dict(self) -> dict:
         return {"frames": self.frames, "crc_errors": self.crc_errors,
                 "length_errors": self.length_errors, "counter_gaps": self.counter_gaps,
-                "repeats": self.repeats, "late": self.late}
+                "repeats": self.repeats, "late": self.late, "implausible": self.implausible}
 
 
 class _Receiver:

@@ -80,6 +80,14 @@ class AxisPlant:
         """Load rate relative to the base [rad/s]."""
         return self.w / self.gear_ratio
 
+    def warm_up(self) -> None:
+        """Run the hot loop once on a copy of the state, discarding the result: the first call
+        compiles it (numba, seconds on a cold cache), so that a real-time run does not."""
+        substeps(self.i, self.w, self.th, self.v, self._xi, True, 0.0, 1, 0.0,
+                 self.coulomb_motor_n_m, self._params)
+        substeps(self.i, self.w, self.th, self.v, self._xi, False, 0.0, 1, 0.0,
+                 self.coulomb_motor_n_m, self._params)
+
     def advance(self, mode: int, command: float, n_steps: int, base_accel_rad_s2: float = 0.0,
                 braked: bool = False) -> None:
         """Advance ``n_steps`` integration steps holding ``command`` (V or A) constant;

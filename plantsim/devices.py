@@ -49,6 +49,8 @@ FAULT_OVERTEMP = 1 << 1
 FAULT_BUS_VOLTAGE = 1 << 2
 FAULT_HOST_LOST = 1 << 3
 FAULT_BAD_COMMANDS = 1 << 4
+RATE_CHECK_TICKS = 200   # real time: ticks in a row on their deadline before the simulator says ready
+READY_ANYWAY_TICKS = 10_000   # … or after this many ticks, however unsteady
 
 
 @dataclass
@@ -75,6 +77,7 @@ class SimStats:
     syncs: int = 0
     overruns: int = 0
     unknown_frames: int = 0
+    bad_heartbeats: int = 0     # host heartbeats ignored: bad CRC or length
     drivers: list[SimDriverState] = field(default_factory=list)
 
 
@@ -131,6 +134,11 @@ class SimulatedTurret:
                 self._on_command(k, t, self.faults.incoming(k, data) if self.faults.active else data)
         elif frame_id == self._host_hb_id:
             if self.faults.hears_host():
+                try:  # a real driver's watchdog takes only a heartbeat with a good length and CRC
+                    catalogue()["HOST_HEARTBEAT"].unpack(data)
+                except FrameError:
+                    self.stats.bad_heartbeats += 1
+                    return
                 self.last_host_s = t
                 if self._host_tick0 is None:
                     self._host_tick0 = self.plant.tick
@@ -262,12 +270,19 @@ class SimulatedTurret:
         self.stats.ticks += 1
 
     # -- loops --------------------------------------------------------------------------
-    def run(self, stop: threading.Event) -> None:
+    def run(self, stop: threading.Event, on_running=None) -> None:
+        """Play the devices until ``stop``. ``on_running()`` is called once, when every device
+        is sending at rate: in real time after ``RATE_CHECK_TICKS`` ticks in a row without a
+        missed one (the physics compiled before the first), in lock-step at once."""
+        for axis in self.plant.axes:
+            axis.warm_up()   # compile the hot loop now, not during the first ticks
         self.transport.start(self.on_frame)
         if self.lockstep:
+            if on_running is not None:
+                on_running()
             self._run_lockstep(stop)
         else:
-            self._run_realtime(stop)
+            self._run_realtime(stop, on_running)
 
     def tick(self, k: int, now: float) -> None:
         """Device tick ``k``: advance the physics one period (for ``k > 0``), then send the
@@ -277,14 +292,20 @@ class SimulatedTurret:
             self.step(now)
         self._send_readings(k)
 
-    def _run_realtime(self, stop: threading.Event) -> None:
+    def _run_realtime(self, stop: threading.Event, on_running=None) -> None:
         from turretd.daemon.timing import DeadlineTimer
         timer = DeadlineTimer(self.turret.period_s)
         self.tick(0, self.clock())
+        steady = 0
         while not stop.is_set():
             wake = timer.wait()
             self.stats.overruns += wake.missed
             self.tick(self.plant.tick + 1, self.clock())
+            if on_running is not None:
+                steady = 0 if wake.missed else steady + 1
+                if steady >= RATE_CHECK_TICKS or self.plant.tick >= READY_ANYWAY_TICKS:
+                    on_running()   # (a machine this busy still gets its simulator, late)
+                    on_running = None
 
     def _run_lockstep(self, stop: threading.Event) -> None:
         while not stop.is_set():

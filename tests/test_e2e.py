@@ -46,7 +46,7 @@ def test_demo_lockstep_json_contract(tmp_path):
 
 
 def test_demo_realtime_runs_and_stops_cleanly(tmp_path):
-    out = _demo("--config", _short_config(tmp_path, False))
+    out = _demo("--config", _short_config(tmp_path, False, duration=4.0))
     assert "realtime run over can:remote:ws://127.0.0.1:" in out.stdout
     assert "axis az: step" in out.stdout and "axis el: step" in out.stdout
     assert "turretd sim: stopped after" in out.stdout
@@ -57,8 +57,8 @@ def test_run_without_a_simulator_fails_clearly(tmp_path):
     text = open(cfg).read().replace("[loop]\n", "[loop]\nstartup_timeout_s = 0.5\n")
     assert "startup_timeout_s = 0.5" in text
     open(cfg, "w").write(text)
-    out = subprocess.run([sys.executable, "-m", "turretd.cli.main", "run", "--config", cfg, "--port", "1"],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-m", "turretd.cli.main", "run", "--config", cfg, "--port", "1",
+                          "--profile"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert "cannot open CAN interface 'remote'" in out.stderr
 
@@ -99,20 +99,72 @@ def test_demo_with_the_gyros_on_a_serial_line(tmp_path):
         assert ax["links"]["gyro"]["frames"] > 2500 and ax["links"]["gyro"]["crc_errors"] == 0
 
 
-def test_a_scripted_fault_in_real_time_is_detected_and_cuts_the_axis(tmp_path):
-    """Real time, two processes: the az gyro falls silent 1.5 s into the run (during the
-    step); the daemon latches stale_gyro on az only, and the run still ends cleanly."""
-    cfg = _short_config(tmp_path, False, duration=4.0)
-    text = open(cfg).read() + '\n[[sim.faults]]\nkind = "silence"\nat_s = 1.5\naxis = "az"\ndevice = "gyro"\n'
-    open(cfg, "w").write(text)
-    r = json.loads(_demo("--config", cfg, "--json").stdout)  # the config says real time
-    faults = [(f["axis"], f["code"]) for f in r["faults"]]
-    assert faults == [("az", "stale_gyro")], r["faults"]
-    # Detected no sooner than the level (150 cycles) after the injection; the simulator's
-    # clock runs behind the daemon's when this VM makes it lose ticks, so no upper bound
-    # but the run's end.
-    assert 1.5 + 0.15 <= r["faults"][0]["t_s"] < 4.0
-    assert r["axes"]["el"]["fault"] is None  # only the axis whose gyro fell silent is cut
+def test_a_fault_injected_while_the_axis_moves_is_detected_and_stops_the_axis(tmp_path):
+    """Real time, two processes whose clocks need not agree: the fault is injected from what
+    the daemon reports (az moving), and the test asserts order and outcome, not times: the
+    daemon latches a gyro fault on az only, after the injection, brings az to rest under
+    control (SS1 on the encoder) and then cuts its output; el is untouched."""
+    import os
+    import signal
+    import time
+
+    from plantsim.inject_endpoint import send_injection
+    from turretd.client import Client
+    from turretd.hil_demo import _await_ready, _stop, free_port
+    cfg = _short_config(tmp_path, False)
+    port, zport = free_port(), free_port()
+    cli = [sys.executable, "-m", "turretd.cli.main"]
+    sim = subprocess.Popen([*cli, "sim", "--config", cfg, "--port", str(port), "--realtime"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    daemon = None
+    try:
+        _await_ready(sim, 90)
+        daemon = subprocess.Popen([*cli, "run", "--config", cfg, "--port", str(port), "--realtime", "--no-record",
+                                   "--zenoh-listen", f"tcp/127.0.0.1:{zport}"],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        end = time.monotonic() + 90
+        c = None
+        while c is None and time.monotonic() < end:
+            try:
+                c = Client([f"tcp/127.0.0.1:{zport}"])
+            except Exception:
+                assert daemon.poll() is None, daemon.stderr.read()
+                time.sleep(0.2)
+        with c:
+            while time.monotonic() < end and c.request("status")["axes"]["az"]["state"] != "idle":
+                time.sleep(0.05)   # the loop arms every stream first
+            for axis in ("az", "el"):
+                assert c.request("enable", {"axis": axis})["ok"]
+            assert c.request("move", {"axis": "az", "position_rad": 3.0, "relative": True, "rate_rad_s": 1.0})["ok"]
+            assert c.request("move", {"axis": "el", "position_rad": 0.3, "rate_rad_s": 0.5})["ok"]
+            while time.monotonic() < end:
+                st = c.request("status")
+                if abs(st["axes"]["az"]["rate_rad_s"]) > 0.5:
+                    break
+                time.sleep(0.02)
+            t_moving = st["t_s"]
+            r = send_injection("127.0.0.1", port + 1, {"kind": "silence", "axis": "az", "device": "gyro"})
+            assert r["ok"], r
+            while time.monotonic() < end:
+                st = c.request("status")
+                if st["axes"]["az"]["state"] == "fault":
+                    break
+                time.sleep(0.02)
+            az = st["axes"]["az"]
+            assert az["fault"]["code"] in ("stale_gyro", "sensor_mismatch"), az["fault"]
+            assert az["fault"]["t_s"] > t_moving                     # after the daemon saw it moving
+            assert st["axes"]["el"]["fault"] is None                 # only the axis whose gyro fell silent
+            faults = c.request("faults")["faults"]
+            assert [(f["axis"], f["stop_category"]) for f in faults] == [("az", 1)], faults
+            p0 = st["axes"]["az"]["position_rad"]
+            time.sleep(0.3)
+            assert c.request("status")["axes"]["az"]["position_rad"] == pytest.approx(p0, abs=0.02)  # at rest
+        os.killpg(daemon.pid, signal.SIGTERM)
+        assert daemon.wait(30) == 0, daemon.stderr.read()
+    finally:
+        if daemon is not None and daemon.poll() is None:
+            os.killpg(daemon.pid, signal.SIGKILL)
+        _stop(sim)
 
 
 def test_the_soak_command_runs_both_processes_and_reports_every_watchdog():

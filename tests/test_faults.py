@@ -159,7 +159,7 @@ def test_turret_faults_latch_every_axis_and_clear_once_their_cause_is_gone(geare
     bus_off = InjectionConfig(kind="bus_off", at_s=0.2, duration_s=0.1)
     d, sim, run = _pair(geared, [bus_off])
     d.enable_all()
-    run(0.25)
+    run(0.25 - sim.fault_time())   # the co-simulation starts once the daemon has armed its streams
     assert {(f["axis"], f["code"]) for f in d.faults} == {("az", "bus_off"), ("el", "bus_off")}
     assert d.handle(C.ClearFaults())["ok"] is False          # still bus-off
     run(0.1)
@@ -270,6 +270,18 @@ def test_the_fault_campaign_detects_every_fault_and_leaves_every_motor_safe():
     assert by["drop one encoder frame"]["expected"] == "counted" and by["drop one encoder frame"]["detected"]
     # Every latched fault is in the recording.
     assert all(x["recorded"] in (True, None) for x in r["results"])
+    # Faults that leave the axis drivable and sensed stop it under control (SS1): within
+    # 1.2 x the ideal stopping distance v²/(2·a_max) + one cycle's travel; the others cut
+    # the output at once (category 0), as before.
+    for name in ("encoder silent", "gyro silent", "encoder CRC errors", "gyro frames of 7 bytes",
+                 "drop 30 % of encoder frames", "encoder jumps 0.2 rad", "emergency stop, category 1"):
+        x = by[name]
+        assert x["stop_category"] == 1 and x["stop_within_goal"], (name, x)
+        assert x["stop_distance_rad"] <= 1.2 * x["ideal_stop_distance_rad"] + x["stop_rate_rad_s"] * 1e-3
+    for name in ("driver over-current", "CAN bus-off for 200 ms", "emergency stop", "driver feedback silent",
+                 "encoder stuck"):
+        assert by[name]["stop_category"] == 0, (name, by[name])
+    assert r["all_stops_within_goal"]
 
 
 def test_the_campaign_command_prints_json_with_the_contract_fields():
@@ -280,7 +292,8 @@ def test_the_campaign_command_prints_json_with_the_contract_fields():
     assert res.exit_code == 0, res.output
     out = json.loads(res.output)
     (row,) = out["results"]
-    assert {"fault", "detected", "detection_ms", "motor_safe"} <= set(row)
+    assert {"fault", "detected", "detection_ms", "motor_safe", "stop_category", "stop_distance_rad",
+            "ideal_stop_distance_rad", "stop_time_s"} <= set(row)
     assert row["detected"] is True and row["motor_safe"] is True
 
 

@@ -53,7 +53,11 @@ def test_lockstep_matches_offline(geared):
     cfg = _cfg(geared, duration=2.0)
     result, sim = _hil(cfg)
     assert not result["faults"]
-    off = run_step(geared, StepSpec(AMP, 1.999, ("az", "el")))
+    # The profile starts once the daemon has armed its streams: the offline run gets the
+    # same pre-roll (drivers off, brakes on, sensors read each tick), so both see the same noise.
+    pre = int(round(result["profile_start_s"] / geared.period_s))
+    assert 10 <= pre <= 200, pre   # arming: 10 good frames of every stream (feedback at 100 Hz)
+    off = run_step(geared, StepSpec(AMP, 1.999, ("az", "el")), pre_roll_ticks=pre)
     for name in ("az", "el"):
         tr = off.axes[name]
         ref = step_metrics(tr.time_s, tr.measured_rad, AMP, tr.command, 0.02, y0=0.0)
@@ -138,6 +142,7 @@ def test_a_stale_encoder_latches_a_fault_and_the_output_goes_off(geared):
     for k, ax in enumerate(d.axes):
         ax.devices.encoder.on_frame(0.0, catalogue().for_axis("ENC_POS", k).pack((0.0, 0), 0))
         ax.devices.gyro.on_frame(0.0, catalogue().for_axis("GYRO_RATE", k).pack((0.0, 0), 0))
+    d.arm_now()
     d.enable_all()
     d.cycle(0.0, 1e-3, 0.01, 0)
     assert all(ax.enabled for ax in d.axes)
@@ -192,6 +197,7 @@ def test_a_freeze_of_the_whole_machine_is_not_a_stale_sensor(geared):
     for k, ax in enumerate(d.axes):
         ax.devices.encoder.on_frame(0.0, catalogue().for_axis("ENC_POS", k).pack((0.0, 0), 0))
         ax.devices.gyro.on_frame(0.0, catalogue().for_axis("GYRO_RATE", k).pack((0.0, 0), 0))
+    d.arm_now()
     d.enable_all()
     d.cycle(0.0, 1e-3, 0.001, 0)
     d.cycle(0.1, 0.1, 0.1, 99_000_000)  # the VM stood still for 100 ms: one late cycle

@@ -11,7 +11,10 @@ Per scenario the result says what was expected (a fault, or a disturbance that m
 counted and ridden through), whether that happened, how long detection took in simulated
 time, what the daemon latched, whether every affected driver's output was off from one
 cycle after detection to the end (``motor_safe``), where the axis came to rest, and whether
-the recording shows the fault. Where the issue sets a bound (stale sensor: its age plus one
+the recording shows the fault, and how the scenario's axis stopped: its stop category, the
+distance and time to standstill after detection, beside the ideal stopping distance
+``v²/(2·a_max)`` from its rate at detection (the goal for category 1: within 1.2 x that plus
+one cycle's travel). Where the issue sets a bound (stale sensor: its age plus one
 cycle; the driver after the daemon dies or freezes: the host timeout plus one cycle) the
 result has ``bound_ms`` and ``within_bound``.
 """
@@ -56,6 +59,7 @@ class Scenario:
     command: object | None = None     # a command instead of an injection
     bound: str | None = None          # "stale", "feedback", "host_timeout"
     driver_alone: bool = False        # the driver cannot hear the host: only its watchdog acts
+    loop: dict | None = None          # loop settings of this scenario (e.g. estop_category)
 
 
 def _inj(kind, axis="az", device=None, **kw) -> InjectionConfig:
@@ -94,17 +98,18 @@ def scenarios() -> list[Scenario]:
         S("daemon dies", daemon="death", bound="host_timeout", driver_alone=True),
         S("daemon freezes 500 ms", daemon="freeze", freeze_s=0.5, bound="host_timeout", driver_alone=True),
         S("emergency stop", command=C.Estop()),
+        S("emergency stop, category 1", command=C.Estop(), loop={"estop_category": 1}),
     ]
 
 
-def _config(base: HilConfig, injection: InjectionConfig | None) -> HilConfig:
+def _config(base: HilConfig, injection: InjectionConfig | None, loop: dict | None = None) -> HilConfig:
     sim = msgspec.structs.replace(base.sim, faults=[injection] if injection else [], hub=None)
     return msgspec.structs.replace(base, sim=sim, profile=ProfileConfig(), loop=msgspec.structs.replace(
-        base.loop, lockstep=False))
+        base.loop, lockstep=False, **(loop or {})))
 
 
 def run_scenario(base: HilConfig, sc: Scenario, record_dir: str) -> dict:
-    cfg = _config(base, sc.injection)
+    cfg = _config(base, sc.injection, sc.loop)
     P = cfg.turret.period_s
     clock = [0.0]   # the recorder is made before the co-simulation whose clock it reads
     recorder = Recorder(record_dir, "".join(c if c.isalnum() else "_" for c in sc.name)[:40], {},
@@ -118,23 +123,29 @@ def run_scenario(base: HilConfig, sc: Scenario, record_dir: str) -> dict:
         if cmd.axis in daemon.by_name:
             reply = daemon.handle(cmd)
             assert reply["ok"], reply
-    n_inject = int(round(T_INJECT / P))
+    n_inject = int(round(T_INJECT / P))   # device ticks (the co-simulation's k) since tick 0
     n_end = n_inject + int(round(T_AFTER / P))
     # The daemon runs no cycle from the injection on when it dies, or until it resumes.
     resume = n_end + 1 if sc.daemon == "death" else (n_inject + int(round(sc.freeze_s / P)) if sc.daemon
                                                       else n_inject)
-    on_log: list[list[bool]] = []
-    pos_log: list[list[float]] = []
-    for k in range(1, n_end + 1):
-        clock[0] = k * P
-        down = sc.daemon is not None and n_inject <= k < resume
-        cs.step(cycle=not down, missed=resume - n_inject if sc.daemon and k == resume else 0,
-                command=sc.command if k == n_inject else None)
+    # on_log[i], pos_log[i], rate_log[i]: after tick i + 1. The ticks the daemon spent arming
+    # its streams (every output off) come first.
+    start = [sim.plant.axes[j].position_rad for j in range(len(names))]
+    on_log: list[list[bool]] = [[False] * len(names) for _ in range(cs.k - 1)]
+    pos_log: list[list[float]] = [list(start) for _ in range(cs.k - 1)]
+    rate_log: list[list[float]] = [[0.0] * len(names) for _ in range(cs.k - 1)]
+    for k in range(cs.k, n_end + 1):
+        if k > cs.k:
+            clock[0] = k * P
+            down = sc.daemon is not None and n_inject <= k < resume
+            cs.step(cycle=not down, missed=resume - n_inject if sc.daemon and k == resume else 0,
+                    command=sc.command if k == n_inject else None)
         on_log.append([sim.driver_output_on(j) for j in range(len(names))])
         pos_log.append([sim.plant.axes[j].position_rad for j in range(len(names))])
+        rate_log.append([sim.plant.axes[j].rate_rad_s for j in range(len(names))])
     recorder.close()
     recorded = _recorded_faults(recorder.files)
-    return _verdict(cfg, sc, daemon, sim, names, on_log, pos_log, n_inject, recorded)
+    return _verdict(cfg, sc, daemon, sim, names, on_log, pos_log, rate_log, n_inject, recorded)
 
 
 def _recorded_faults(files) -> set[str]:
@@ -148,7 +159,7 @@ def _recorded_faults(files) -> set[str]:
     return codes
 
 
-def _verdict(cfg, sc, daemon, sim, names, on_log, pos_log, n_inject, recorded) -> dict:
+def _verdict(cfg, sc, daemon, sim, names, on_log, pos_log, rate_log, n_inject, recorded) -> dict:
     P = cfg.turret.period_s
     t_inj = n_inject * P
     faults = [f for f in daemon.faults if f["t_s"] >= t_inj - 1e-9]
@@ -199,10 +210,14 @@ def _verdict(cfg, sc, daemon, sim, names, on_log, pos_log, n_inject, recorded) -
         safe = all(v <= limit + 1e-6 for v in off_ms.values())
         out["output_off_bound_ms"] = round(limit, 3)
     else:
-        limit = 1e3 * (t_det - t_inj + P)
+        # Category 0: off within one cycle of detection. Category 1 (a controlled stop): off
+        # by the end of the monitored ramp, at the latest its time limit + one cycle.
+        cat1 = any(f.get("stop_category") == 1 for f in faults)
+        limit = 1e3 * (t_det - t_inj + P + (cfg.loop.ss1_time_limit_s if cat1 else 0.0))
         safe = all(v <= limit + 1e-6 for v in off_ms.values())
         out["output_off_bound_ms"] = round(limit, 3)
     out["motor_safe"] = bool(safe)
+    out.update(_stop_figures(cfg, sc, names, faults, affected, t_det, pos_log, rate_log))
     out["action"] = ("rode through" if sc.expect == "counted" else
                      "output off, brake on: " + ", ".join(names[j] for j in affected) if affected else "none")
     end, at_det = pos_log[-1], pos_log[min(len(pos_log) - 1, int(t_det / P))] if t_det else pos_log[-1]
@@ -220,6 +235,36 @@ def _verdict(cfg, sc, daemon, sim, names, on_log, pos_log, n_inject, recorded) -
     if bound is not None:
         out["bound_ms"] = round(bound, 3)
         out["within_bound"] = out["detection_ms"] is not None and out["detection_ms"] <= bound + 1e-6
+    return out
+
+
+def _stop_figures(cfg, sc, names, faults, affected, t_det, pos_log, rate_log) -> dict:
+    """How the scenario's axis (the injection's, else az) came to rest after detection: the
+    stop category it got, the distance and time to standstill, and the ideal stopping
+    distance v²/(2·a_max) from its true rate at detection. The issue's goal for category 1:
+    within 1.2 x the ideal distance plus one cycle's travel."""
+    P = cfg.turret.period_s
+    axis = sc.injection.axis if sc.injection is not None and sc.injection.axis else names[0]
+    j = names.index(axis)
+    out = {"stop_axis": axis, "stop_category": None, "stop_distance_rad": None,
+           "ideal_stop_distance_rad": None, "stop_time_s": None, "stop_within_goal": None}
+    if t_det is None or j not in affected:
+        return out
+    cats = [f.get("stop_category") for f in faults if f["axis"] == axis]
+    cat = next((c for c in cats if c is not None), 0 if sc.daemon or sc.driver_alone else None)
+    i = min(len(pos_log) - 1, max(0, int(round(t_det / P)) - 1))   # the tick of detection
+    v = abs(rate_log[i][j])
+    a = cfg.turret.axes[axis].limits.accel_max_rad_s2
+    rest = next((k for k in range(i, len(rate_log)) if all(abs(r[j]) < 1e-3 for r in rate_log[k:k + 20])), None)
+    end = pos_log[-1][j] if rest is None else pos_log[rest][j]
+    ideal = v * v / (2.0 * a)
+    out.update(stop_category=cat, stop_distance_rad=round(abs(end - pos_log[i][j]), 5),
+               ideal_stop_distance_rad=round(ideal, 5),
+               stop_time_s=None if rest is None else round((rest - i) * P, 4),
+               stop_rate_rad_s=round(v, 4))
+    if cat == 1:
+        out["stop_goal_rad"] = round(1.2 * ideal + v * P, 5)
+        out["stop_within_goal"] = out["stop_distance_rad"] <= out["stop_goal_rad"] + 1e-9
     return out
 
 
@@ -244,7 +289,8 @@ def run_campaign(base: HilConfig, only: list[str] | None = None) -> dict:
     return {"results": results,
             "all_detected": all(r["detected"] for r in results),
             "all_motor_safe": all(r["motor_safe"] for r in results),
-            "all_within_bound": all(r.get("within_bound", True) for r in results)}
+            "all_within_bound": all(r.get("within_bound", True) for r in results),
+            "all_stops_within_goal": all(r.get("stop_within_goal") is not False for r in results)}
 
 
 def default_base() -> HilConfig:

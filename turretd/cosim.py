@@ -13,7 +13,7 @@ from turretd.daemon.loop import Daemon
 
 class CoSim:
     def __init__(self, cfg: HilConfig, port=None, trace_s: float = 1.0):
-        """Devices up and heard by the daemon (tick 0); every axis idle."""
+        """Devices up, heard and armed by the daemon (a few ticks); every axis idle."""
         self.cfg = cfg
         self.period = cfg.turret.period_s
         self.k = 0
@@ -27,6 +27,12 @@ class CoSim:
         self._host_end.pump(0.0)
         self.daemon.wait_for_devices(1.0, lockstep=False)
         self._sim_end.pump(0.0)
+        for _ in range(int(round(cfg.loop.startup_timeout_s / self.period))):   # the loop arms every stream
+            if self.daemon.armed:
+                break
+            self.step()
+        if not self.daemon.armed:
+            raise RuntimeError(self.daemon.startup_error or "the daemon did not arm its streams")
 
     def clock(self) -> float:
         return self.t
@@ -44,6 +50,7 @@ class CoSim:
             dt = (missed + 1) * self.period
             self.daemon.note_missed(missed, dt, t)
             self.daemon.cycle(t, dt, t, int(missed * self.period * 1e9))
+            self.daemon._after_cycle(t)
             if command is not None:
                 reply = self.daemon.handle(command)
         self._sim_end.pump(t)

@@ -42,16 +42,19 @@ def run_demo(config: str, lockstep: bool, timeout_s: float = 120.0, port: int | 
         sim = subprocess.Popen(_cmd("sim", "--config", config, "--port", str(port), mode),
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         try:
-            ready = _await_ready(sim, min(30.0, timeout_s))
+            ready = _await_ready(sim, min(90.0, timeout_s))   # a cold first run compiles the physics
             telemetry = ["--zenoh-listen", f"tcp/127.0.0.1:{free_port()}"]
             telemetry += ["--record-dir", record_dir] if record_dir else ["--no-record"]
-            daemon = subprocess.run(_cmd("run", "--config", config, "--port", str(port), mode,
+            daemon = subprocess.run(_cmd("run", "--config", config, "--port", str(port), mode, "--profile",
                                          "--result", str(result_path), *telemetry),
                                     capture_output=True, text=True, timeout=timeout_s, env=env)
-            if daemon.returncode != 0:
+            # Exit 1 with a result: the run ended with a latched fault (the caller judges it);
+            # anything else without a result is a failure of the daemon itself.
+            if daemon.returncode not in (0, 1) or not result_path.exists():
                 raise TurretdError(f"the daemon failed (exit {daemon.returncode}): "
                                    f"{daemon.stderr.strip() or daemon.stdout.strip()}")
             result = json.loads(result_path.read_text())
+            result["daemon_exit"] = daemon.returncode
         except subprocess.TimeoutExpired as err:
             raise TurretdError(f"the daemon did not finish within {timeout_s:g} s") from err
         finally:
@@ -59,6 +62,19 @@ def run_demo(config: str, lockstep: bool, timeout_s: float = 120.0, port: int | 
     result["transport"] = result.get("transport_name")
     result["simulator"] = {"ready": ready, "stopped": sim_out}
     return result
+
+
+def verdict(result: dict) -> list[str]:
+    """Why a profile run did not succeed: one line per axis that faulted or did not settle
+    (an empty list: every axis settled without a fault)."""
+    problems = [f"{f['axis']}: fault {f['code']} at t = {f['t_s']:.3f} s: {f['reason']}"
+                for f in result.get("faults", [])]
+    for name, ax in result.get("axes", {}).items():
+        if "settled" in ax and not ax["settled"]:
+            problems.append(f"{name}: the step did not settle within its band")
+        elif "settled" not in ax:
+            problems.append(f"{name}: no step was measured")
+    return problems
 
 
 def _await_ready(proc: subprocess.Popen, timeout_s: float) -> str:

@@ -67,13 +67,21 @@ class StepResult:
 
 
 def run_step(cfg: TurretConfig, spec: StepSpec, choice: ControllerChoice = ControllerChoice(),
-             ship: bool = True) -> StepResult:
-    """Run one step test; deterministic for ``cfg.seed``."""
+             ship: bool = True, pre_roll_ticks: int = 0) -> StepResult:
+    """Run one step test; deterministic for ``cfg.seed``. ``pre_roll_ticks``: periods the
+    plant runs first with every driver off and brakes on, each sensor read once per period
+    (as the simulator's devices do while a daemon arms its streams), so that a HIL run that
+    started its profile after arming can be compared sample for sample."""
     names = list(spec.axes)
     plant = TurretPlant(cfg, names, limits=choice.limits, ship=ship)
     period = cfg.period_s
     ctls: list[AxisController] = [build_axis_controller(cfg.axes[n], period, choice) for n in names]
     modes = [VOLTAGE if c.command_kind == "voltage" else CURRENT for c in ctls]
+    for _ in range(pre_roll_ticks):
+        for k in range(len(names)):
+            plant.read_encoder(k)
+            plant.read_gyro(k)
+        plant.step([CURRENT] * len(names), [0.0] * len(names), [True] * len(names))
     steps = int(round(spec.duration_s / period)) + 1
     amp = spec.amplitude_rad
     na = len(names)

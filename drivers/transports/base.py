@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import asdict, dataclass
 from typing import Callable
 
@@ -55,14 +56,20 @@ class Transport:
 
     def _reader(self) -> None:
         self._thread_init()
+        failing = 0
         while self._running.is_set():
             try:
                 self._read()
+                failing = 0
             except Exception as err:  # the reader must not die: count and go on
                 self.stats.rx_errors += 1
                 self.stats.last_error = f"{type(err).__name__}: {err}"
                 if not self._running.is_set():
                     break
+                # A link that fails on every read (a peer gone) must not spin a core beside
+                # the loop: back off, up to 50 ms between tries.
+                failing += 1
+                time.sleep(min(0.05, 0.001 * failing))
 
     def _read(self) -> None:
         raise NotImplementedError

@@ -33,18 +33,25 @@ def campaign_cmd(config_path, only, as_json):
         click.echo(json.dumps(r, default=float))
     else:
         click.echo(f"{'fault':<40}{'detected':>9}{'ms':>6}{'bound':>7}  {'safe':<5}{'off ms':>8}"
-                   f"{'rec':>5}  detected by / action")
+                   f"{'rec':>5}{'cat':>5}{'v rad/s':>9}{'stop rad':>10}{'ideal':>8}{'goal':>8}{'stop s':>8}"
+                   f"  detected by / action")
         for x in r["results"]:
             off = max(x["output_off_ms"].values()) if x.get("output_off_ms") else None
-            rest = ", ".join(f"{k} rests {v:+.3f} rad after" for k, v in x["moved_after_detection_rad"].items())
             click.echo(f"{x['fault']:<40}{_yn(x['detected']):>9}{_ms(x['detection_ms']):>6}"
                        f"{_ms(x.get('bound_ms')):>7}  {_yn(x['motor_safe']):<5}{_ms(off):>8}"
-                       f"{_yn(x['recorded']):>5}  {x['detected_by']}; {x['action']}"
-                       + (f"; {rest}" if rest else ""))
+                       f"{_yn(x['recorded']):>5}{_num(x.get('stop_category'), 'd'):>5}"
+                       f"{_num(x.get('stop_rate_rad_s'), '.3f'):>9}{_num(x.get('stop_distance_rad'), '.3f'):>10}"
+                       f"{_num(x.get('ideal_stop_distance_rad'), '.3f'):>8}{_num(x.get('stop_goal_rad'), '.3f'):>8}"
+                       f"{_num(x.get('stop_time_s'), '.2f'):>8}  {x['detected_by']}; {x['action']}")
         click.echo(f"all detected: {_yn(r['all_detected'])}; all motor-safe: {_yn(r['all_motor_safe'])}; "
-                   f"all within their bound: {_yn(r['all_within_bound'])}")
-    if not (r["all_detected"] and r["all_motor_safe"] and r["all_within_bound"]):
+                   f"all within their bound: {_yn(r['all_within_bound'])}; every category-1 stop within "
+                   f"its goal: {_yn(r['all_stops_within_goal'])}")
+    if not (r["all_detected"] and r["all_motor_safe"] and r["all_within_bound"] and r["all_stops_within_goal"]):
         raise SystemExit(1)
+
+
+def _num(x, spec: str) -> str:
+    return "—" if x is None else format(x, spec)
 
 
 @click.command("fault-table")

@@ -21,12 +21,15 @@ from ..report import fmt
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object")
 def demo_cmd(config_path, lockstep, timeout_s, record_dir, as_json):
     """Start the simulator and the daemon as two processes on a cross-process virtual CAN bus,
-    step both axes, print the metrics, and stop both."""
-    from ..hil_demo import run_demo
+    step both axes, print the metrics, and stop both. Exit 0 only if every axis settled
+    without a fault; 1 otherwise, with the reasons on stderr."""
+    from ..hil_demo import run_demo, verdict
     config = config_path or str(config_dir() / "hil.toml")
     result = run_demo(config, lockstep, timeout_s, record_dir=record_dir)
+    problems = verdict(result)
     if as_json:
         click.echo(json.dumps(result, default=float))
+        _fail_on(problems)
         return
     from .hil import summary
     click.echo(result["simulator"]["ready"])
@@ -39,6 +42,15 @@ def demo_cmd(config_path, lockstep, timeout_s, record_dir, as_json):
     click.echo(f"{'metric':<28}" + "".join(f"{n:>14}" for n in names))
     for key, label in keys:
         click.echo(f"{label:<28}" + "".join(f"{fmt(result['axes'][n].get(key)):>14}" for n in names))
+    _fail_on(problems)
+
+
+def _fail_on(problems: list[str]) -> None:
+    """Exit 1 with the reasons on stderr unless every axis settled without a fault."""
+    if problems:
+        for line in problems:
+            click.echo(f"turretd demo: FAILED: {line}", err=True)
+        raise SystemExit(1)
 
 
 @click.command("soak")

@@ -54,23 +54,28 @@ def _say(line: str) -> None:
 @click.option("--no-record", is_flag=True, help="do not record this run")
 @click.option("--no-zenoh", is_flag=True, help="no telemetry or command API")
 @click.option("--zenoh-listen", "zenoh_listen", multiple=True, help="override zenoh.listen (loopback)")
-@click.option("--no-profile", is_flag=True, help="ignore the profile: serve commands until stopped")
+@click.option("--profile", "run_profile", is_flag=True,
+              help="run the file's [profile] (enable the axes, run the moves, then rest, disable and "
+                   "exit unless profile.then = \"continue\"); without it the profile is ignored")
+@click.option("--no-profile", is_flag=True,
+              help="deprecated, the default now: ignore the profile and serve commands until stopped")
 def run_cmd(config_path, port, lockstep, result_path, as_json, record_dir, no_record, no_zenoh,
-            zenoh_listen, no_profile):
-    """Run the control daemon: connect to the devices; run the profile (then rest, disable and
-    exit) or, without one, serve commands until SIGTERM/SIGINT."""
+            zenoh_listen, run_profile, no_profile):
+    """Run the control daemon: connect to the devices, every axis idle, and serve commands
+    until SIGTERM/SIGINT; with --profile, run the file's scripted profile instead."""
     import msgspec
     from ..daemon.runner import dump, run_daemon
     cfg = load(config_path, port)
     rep = msgspec.structs.replace
+    if run_profile and no_profile:
+        raise click.UsageError("--profile and --no-profile contradict each other")
+    cfg = _profile_choice(cfg, config_path, run_profile, no_profile)
     if record_dir or no_record:
         cfg = rep(cfg, recording=rep(cfg.recording, directory=record_dir or cfg.recording.directory,
                                      enabled=not no_record))
     if no_zenoh or zenoh_listen:
         cfg = rep(cfg, zenoh=rep(cfg.zenoh, enabled=not no_zenoh,
                                  listen=list(zenoh_listen) or cfg.zenoh.listen))
-    if no_profile:
-        cfg = rep(cfg, profile=rep(cfg.profile, moves=[]))
     from ..config.load import check_endpoints
     check_endpoints(cfg, config_path)
     result = run_daemon(cfg, lockstep)
@@ -80,8 +85,52 @@ def run_cmd(config_path, port, lockstep, result_path, as_json, record_dir, no_re
             f.write(text)
     if as_json:
         click.echo(text)
-        return
-    click.echo(summary(result))
+    else:
+        click.echo(summary(result))
+    if cfg.profile.moves and result["faults"]:
+        # A scripted run that latched a fault did not do what it was asked (the service,
+        # without a profile, stops on SIGTERM and exits 0: its faults are operational states).
+        click.echo(f"turretd run: the profile ended with {len(result['faults'])} fault(s)", err=True)
+        sys.exit(1)
+
+
+def under_systemd(environ=None) -> bool:
+    """Started by systemd as a Type=notify service (it sets NOTIFY_SOCKET)."""
+    import os
+    return bool((os.environ if environ is None else environ).get("NOTIFY_SOCKET"))
+
+
+def profile_refusal(cfg, config_path: str) -> str:
+    """Why a service does not start with a file whose profile has moves."""
+    p = cfg.profile
+    then = (f"run them and exit 0 after {p.duration_s:g} s, and systemd (Restart=on-failure) would not "
+            f"restart it" if p.then == "exit" else "move the axes on its own at every start")
+    return (f"{config_path} has a [profile] with {len(p.moves)} scripted move(s) and this is a systemd "
+            f"service (NOTIFY_SOCKET is set); a service running it would {then}. Install a file "
+            f"without a profile (configs/turret.toml) or remove [profile]; pass --profile to run it "
+            f"anyway, or --no-profile to ignore it")
+
+
+def _profile_choice(cfg, config_path: str, run_profile: bool, no_profile: bool):
+    """The profile runs only with --profile. Without it, a profile with moves is refused under
+    systemd (unless --no-profile says to ignore it) and otherwise ignored, with one line
+    on stderr saying so."""
+    import msgspec
+    rep = msgspec.structs.replace
+    moves = cfg.profile.moves
+    if run_profile:
+        if not moves:
+            click.echo(f"turretd run: {config_path} has no profile moves: serving commands", err=True)
+        return cfg
+    if not moves:
+        return cfg
+    if not no_profile:
+        if under_systemd():
+            click.echo(f"turretd run: refused: {profile_refusal(cfg, config_path)}", err=True)
+            sys.exit(2)
+        click.echo(f"turretd run: the profile of {config_path} ({len(moves)} moves) is ignored: "
+                   f"serving commands (use --profile to run it)", err=True)
+    return rep(cfg, profile=rep(cfg.profile, moves=[]))
 
 
 def summary(result: dict) -> str:

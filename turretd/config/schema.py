@@ -325,7 +325,30 @@ class LoopConfig(_Base, kw_only=True):
                                            "keep it above the ship's largest roll/pitch/yaw rate, "
                                            "or feed the ship's rates") = 0.5
     heartbeat_rate_hz: _f(gt=0, hi=100, desc="host heartbeats per second") = 10.0
-    startup_timeout_s: _f(gt=0, hi=60, desc="wait this long for every device at start [s]") = 5.0
+    startup_timeout_s: _f(gt=0, hi=60, desc="wait this long for every device at start: to be "
+                                           "heard at all, and then, from the loop's first cycle, "
+                                           "for every stream to be armed [s]") = 5.0
+    startup_good_frames: Annotated[int, Meta(ge=1, le=10_000, description=(
+        "a device stream is armed (its watchdogs start) once the loop has seen this many good "
+        "frames of it in a row after its first look; what came before is counted apart"))] = 10
+    encoder_jump_margin_rad: _f(gt=0, hi=1, desc="an encoder reading further from the last "
+                                                 "accepted one than the axis can turn at its "
+                                                 "overspeed level in the ticks between them, plus "
+                                                 "this, is rejected and counted (implausible) [rad]") = 1e-3
+    gyro_jump_margin_rad_s: _f(gt=0, hi=100, desc="a gyro reading further from the last accepted "
+                                                 "one than 10 x the acceleration limit allows in "
+                                                 "the ticks between them, plus this, is rejected "
+                                                 "and counted (implausible) [rad/s]") = 0.1
+    estop_category: Literal[0, 1] = 0   # IEC 60204-1 stop category of the e-stop (docs/faults.md)
+    ss1_time_limit_s: _f(gt=0, hi=30, desc="a controlled stop (SS1) not at standstill after this "
+                                          "long is cut: output off at once [s]") = 1.0
+    ss1_tolerance_rad_s: _f(0, hi=10, desc="SS1 ramp monitor: the measured rate may exceed the "
+                                          "planned one by this [rad/s] …") = 0.1
+    ss1_tolerance_ratio: _f(0, hi=1, desc="… plus this fraction of the rate at the fault") = 0.15
+    ss1_patience_cycles: Annotated[int, Meta(ge=1, le=1000, description=(
+        "SS1 ramp monitor: outside the envelope this many cycles in a row cuts the output"))] = 20
+    ss1_standstill_rad_s: _f(gt=0, hi=1, desc="SS1: the ramp is over (output off, brake on) once "
+                                             "the trusted rate is below this [rad/s]") = 0.02
     lockstep_timeout_s: _f(gt=0, hi=60, desc="lock-step: wait this long for a tick's readings [s]") = 2.0
 
 

@@ -27,9 +27,12 @@ class LeakyBucket:
         self._last = 0
 
     def add(self, count: float, dt: float) -> bool:
-        """Add ``count`` new errors after ``dt`` seconds; True once over capacity."""
-        self.level = max(0.0, self.level - self.drain_per_s * dt) + count
-        return self.level > self.capacity
+        """Add ``count`` new errors after ``dt`` seconds; True once over capacity. The level
+        overflows at twice the capacity (what pours in beyond is lost, as from a real bucket),
+        so a link that is clean again is calm within one and a half windows."""
+        level = max(0.0, self.level - self.drain_per_s * dt) + count
+        self.level = level if level < 2.0 * self.capacity else 2.0 * self.capacity
+        return level > self.capacity
 
     def feed_total(self, total: int, dt: float) -> bool:
         """As :meth:`add`, from a running total (counters kept elsewhere)."""
@@ -39,6 +42,39 @@ class LeakyBucket:
     @property
     def calm(self) -> bool:
         return self.level <= self.capacity / 2
+
+
+class ReadingGuard:
+    """Plausibility of one sensor's successive readings, before any unwrapping.
+
+    A reading ``n`` device ticks (by the frames' counters) after the last accepted one may
+    differ from it by at most ``per_tick·n + margin`` (``circular``: the difference taken
+    modulo 2π, for a one-turn encoder). Anything further is rejected and counted, and the
+    last accepted value stays: one frame, however well formed, cannot move where the axis
+    is by more than the axis can move, and cannot change an azimuth's turn count.
+    """
+
+    __slots__ = ("per_tick", "margin", "circular", "last", "counter", "rejected")
+
+    def __init__(self, per_tick: float, margin: float, circular: bool = False):
+        self.per_tick, self.margin, self.circular = per_tick, margin, circular
+        self.last = 0.0
+        self.counter = 0
+        self.rejected = 0
+
+    def seed(self, value: float, counter: int) -> None:
+        self.last, self.counter = value, counter
+
+    def check(self, value: float, counter: int) -> bool:
+        n = (counter - self.counter) & 0xFF
+        d = value - self.last
+        if self.circular:
+            d = math.remainder(d, TWO_PI)
+        if not (abs(d) <= self.per_tick * n + self.margin):   # also refuses NaN
+            self.rejected += 1
+            return False
+        self.last, self.counter = value, counter
+        return True
 
 
 def unwrap(previous: float, raw: float) -> float:

@@ -13,12 +13,19 @@ fault     driver output off, brake engaged; the fault  clear-faults (only once t
           is latched with code, reason and time        disable, status
 estop     as fault, for every axis at once: entered    clear-faults (the operator's explicit
           by the estop command                         reset), status
+stopping  a controlled stop (IEC 60204-1 category 1,   estop (cuts the output at once), status;
+          SS1): the fault is latched, the driver still  nothing else until the axis is at rest
+          drives, decelerating the axis to standstill
+          on the sensor still trusted; then output off
 ========  ===========================================  ==========================================
 
 Transitions: starting → idle when the axis's sensors are live; idle → enabled on enable;
 enabled → idle on disable (and at shutdown, after the axis is brought to rest); any state
 → fault on a latched fault; any state → estop on estop (it replaces a latched fault, which
 stays in the fault history); fault or estop → idle on clear-faults once the cause is gone.
+A category-1 fault (or a category-1 estop) of an enabled axis goes through ``stopping``
+first: enabled → stopping → fault (or estop) once the axis is at rest, or at once when the
+monitored ramp is not followed (:mod:`turretd.daemon.stopping`).
 A fault is never cleared by itself. ``estop`` is allowed in every state. The faults and
 their causes are in :mod:`turretd.daemon.faults`.
 """
@@ -27,8 +34,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-STARTING, IDLE, ENABLED, FAULT, ESTOP = "starting", "idle", "enabled", "fault", "estop"
-STATES = (STARTING, IDLE, ENABLED, FAULT, ESTOP)
+STARTING, IDLE, ENABLED, FAULT, ESTOP, STOPPING = "starting", "idle", "enabled", "fault", "estop", "stopping"
+STATES = (STARTING, IDLE, ENABLED, FAULT, ESTOP, STOPPING)   # codes in telemetry: keep the order
 STATE_CODES = {s: k for k, s in enumerate(STATES)}
 
 POWERED = {
@@ -37,6 +44,8 @@ POWERED = {
     ENABLED: "the driver drives the motor; the position loop follows the reference",
     FAULT: "driver output off, brake engaged; the fault latched with code, reason and time",
     ESTOP: "as fault, every axis at once",
+    STOPPING: "the driver still drives: a monitored ramp to standstill on the trusted sensor (SS1), "
+              "then output off, brake on",
 }
 
 ALLOWED = {
@@ -45,6 +54,7 @@ ALLOWED = {
     ENABLED: {"status", "config", "disable", "move", "rate", "stop", "step", "clear_faults", "estop"},
     FAULT: {"status", "config", "disable", "clear_faults", "estop"},
     ESTOP: {"status", "config", "clear_faults", "estop"},
+    STOPPING: {"status", "config", "estop"},
 }
 
 
@@ -61,21 +71,25 @@ class Fault:
 class Lifecycle:
     """The state of one axis. Methods return None when done, or the reason for a refusal."""
 
-    __slots__ = ("state", "fault")
+    __slots__ = ("state", "fault", "_after_stop")
 
     def __init__(self):
         self.state = STARTING
         self.fault: Fault | None = None
+        self._after_stop = FAULT
 
     @property
     def output_on(self) -> bool:
-        return self.state == ENABLED
+        """The driver drives the motor: enabled, or in a controlled stop."""
+        return self.state == ENABLED or self.state == STOPPING
 
     def allows(self, command: str) -> str | None:
         if command in ALLOWED[self.state]:
             return None
         if self.state == ESTOP:
             return "emergency stop: clear it (clear_faults) first"
+        if self.state == STOPPING:
+            return f"axis stopping after a fault ({self.fault.code}: {self.fault.reason}); wait for it to rest"
         if self.state == FAULT:
             return f"axis in fault ({self.fault.code}: {self.fault.reason}); clear the fault first"
         if command == "gains" and self.state == ENABLED:
@@ -97,14 +111,38 @@ class Lifecycle:
         if self.state == ENABLED:
             self.state = IDLE
 
-    def latch(self, code: str, reason: str, t_s: float) -> bool:
-        """Enter fault (estop for code "estop"); True if new. A latched fault is kept, not
-        overwritten, except by an emergency stop."""
-        if self.state == ESTOP or (self.state == FAULT and code != "estop"):
+    def latch(self, code: str, reason: str, t_s: float, category: int = 0) -> bool:
+        """Latch a fault; True if new. Category 0: fault (estop for code "estop") at once.
+        Category 1 on an enabled axis: ``stopping`` first (:meth:`stopped` ends it). A
+        latched fault is kept, not overwritten, except by an emergency stop. A category-0
+        fault during a controlled stop cuts it short (the first fault stays latched)."""
+        end = ESTOP if code == "estop" else FAULT
+        if self.state == ESTOP:
             return False
-        self.state = ESTOP if code == "estop" else FAULT
+        if self.state == STOPPING:
+            if code == "estop":
+                self._after_stop = ESTOP
+                self.fault = Fault(code, reason, t_s)
+                if category == 1:   # an estop of category 1: the ramp goes on, ending in estop
+                    return True
+            if category == 0:
+                self.state = self._after_stop
+                return code == "estop"
+            return False
+        if self.state == FAULT and code != "estop":
+            return False
         self.fault = Fault(code, reason, t_s)
+        if category == 1 and self.state == ENABLED:
+            self.state = STOPPING
+            self._after_stop = end
+        else:
+            self.state = end
         return True
+
+    def stopped(self) -> None:
+        """The controlled stop is over (at rest, or cut short): output off from now on."""
+        if self.state == STOPPING:
+            self.state = self._after_stop
 
     def clear(self, cause_present: str | None) -> str | None:
         """Back to idle; refused (with the reason) while ``cause_present`` names a live cause."""

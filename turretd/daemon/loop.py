@@ -33,23 +33,30 @@ from drivers.protocol import MODE_CURRENT, MODE_OFF, MODE_VOLTAGE
 from drivers.transports.base import Transport
 from turretd.config.schema import AxisConfig, HilConfig
 from turretd.control.build import ControllerChoice, build_axis_controller, rate_limit_rad_s
-from turretd.control.trajectory import HOLD, JOG, MOVE, ReferenceGenerator
+from turretd.control.trajectory import HOLD, JOG, ReferenceGenerator
 from turretd.errors import TurretdError
 from turretd.metrics import step_metrics
 
 from . import commands as C
-from .faults import DRIVER_BITS, TURRET_FAULTS, driver_fault_code
-from .guards import AxisGuard, LeakyBucket, nearest_equivalent, stale_cycles, unwrap
-from .lifecycle import ENABLED, ESTOP, FAULT, STATE_CODES, Lifecycle
+from turretd.control.stop_ramp import DONE, StopRamp
+
+from .arming import StreamArming, error_total
+from .faults import DRIVER_BITS, SPECS, TURRET_FAULTS, driver_fault_code
+from .guards import AxisGuard, LeakyBucket, ReadingGuard, stale_cycles, unwrap
+from .lifecycle import ENABLED, ESTOP, FAULT, STARTING, STATE_CODES, STOPPING, Lifecycle
+from .pacing import LockstepPacer, RealtimePacer
 from .profile import StepProfile
 from .stats import percentiles_us
-from .timing import DeadlineTimer
 
 HOST_STATE_RUNNING = 1
 HOST_STATE_STOPPING = 2
 REST_TIMEOUT_S = 3.0   # at shutdown: at most this long to bring the axes to rest
 MODE_CODES = {"hold": 0, "move": 1, "jog": 2, "step": 3}
 SLOW_CHECK_EVERY = 10   # link-error and bus checks run every this many cycles
+TRUSTED_QUIET_MAX = 5   # a sensor silent this many cycles is not trusted to run a controlled stop on
+SILENT_IN_WINDOW = 10   # a sensor silent this many cycles within a rate-check window is the one lost
+ENC_RATE_TAU_S = 0.005  # time constant of the encoder's differentiated rate (a controlled stop's
+                        # feedback when the gyro is lost)
 
 
 @dataclass
@@ -76,6 +83,14 @@ class AxisRuntime:
     gyro_counter: int = 0
     last_mismatch: float = 0.0
     max_mismatch: float = 0.0    # worst |gyro - encoder| over a window seen [rad/s]
+    window_quiet: list = field(default_factory=lambda: [0, 0])   # longest silence in the window: enc, gyro
+    arming: tuple = ()           # StreamArming of encoder, gyro, feedback (start-up)
+    enc_guard: ReadingGuard | None = None    # plausibility of successive readings
+    gyro_guard: ReadingGuard | None = None
+    enc_rate: float = 0.0        # the encoder's differentiated rate, filtered [rad/s]
+    enc_prev: float = 0.0
+    stop: StopRamp | None = None  # the controlled stop in progress (state stopping)
+    stop_sensor: str = "gyro"     # the sensor it runs on
 
     @property
     def enabled(self) -> bool:
@@ -115,8 +130,10 @@ class Trace:
 class NullPort:
     """No command API, no telemetry (offline tools, tests)."""
 
-    def poll(self):
-        return None
+    def poll_all(self) -> list:
+        """The commands to apply at this cycle boundary: every safety command waiting
+        (estop, disable, stop) first, then at most one other."""
+        return []
 
     def reply(self, req_id, reply: dict) -> None:
         pass
@@ -159,6 +176,12 @@ class Daemon:
             rt.guard = AxisGuard(axis_cfg, rt.rate_limit, mode == MODE_CURRENT)
             lp = cfg.loop
             rt.buckets = tuple(LeakyBucket(lp.link_errors_max, lp.link_errors_window_s) for _ in range(3))
+            rt.arming = tuple(StreamArming(f"{name} {kind}", lp.startup_good_frames)
+                              for kind in ("encoder", "gyro", "driver feedback"))
+            lim = axis_cfg.limits
+            dev_p = self.turret.period_s
+            rt.enc_guard = ReadingGuard(rt.guard.overspeed * dev_p, lp.encoder_jump_margin_rad, lim.continuous)
+            rt.gyro_guard = ReadingGuard(10.0 * lim.accel_max_rad_s2 * dev_p, lp.gyro_jump_margin_rad_s)
             self.axes.append(rt)
         self.by_name = {a.name: a for a in self.axes}
         self.profile = StepProfile(cfg.profile, [a.name for a in self.axes])
@@ -187,6 +210,9 @@ class Daemon:
         self._overrun_bucket = LeakyBucket(cfg.loop.overrun_max_cycles, cfg.loop.overrun_window_s)
         self._slow_dt = 0.0
         self.device_period_s = self.turret.period_s   # the sensors sample once per device tick
+        self.startup_error: str | None = None   # set when a stream was not armed in time
+        self.profile_t0: float | None = None    # loop time the profile started at (once armed)
+        self.stops: list[dict] = []             # every controlled stop: start, outcome, positions
 
     # -- start-up ------------------------------------------------------------------------
     def start(self) -> None:
@@ -198,7 +224,9 @@ class Daemon:
         self.router(t, frame_id, data)
 
     def wait_for_devices(self, timeout_s: float, lockstep: bool) -> None:
-        """Until every encoder and gyro has been heard; else an error naming the silent ones."""
+        """Until every encoder and gyro has been heard at all; else an error naming the silent
+        ones. The streams are armed (judged) only later, by the loop itself
+        (:mod:`turretd.daemon.arming`)."""
         deadline = self.clock() + timeout_s
         if lockstep:
             self.host.sync(0)
@@ -215,12 +243,55 @@ class Daemon:
                 self.host.sync(0)
             time.sleep(0.01)
             self._heartbeat(self.clock(), HOST_STATE_RUNNING)
+
+    def _arm_step(self, ax: AxisRuntime, t: float) -> None:
+        """One look at a starting axis's streams; arm it once all three delivered a good run."""
+        d = ax.devices
+        done = [s.observe(link.health) for s, link in zip(ax.arming, (d.encoder, d.gyro, d.feedback))]
+        if all(done) and d.encoder.latest is not None and d.gyro.latest is not None and d.feedback.latest:
+            self._armed(ax)
+        elif t >= self.cfg.loop.startup_timeout_s and self.startup_error is None:
+            lost = "; ".join(s.describe() for s in ax.arming if not s.armed)
+            self.startup_error = (f"start-up failed: {ax.name} not armed within loop.startup_timeout_s = "
+                                  f"{self.cfg.loop.startup_timeout_s:g} s of the loop's first cycle: {lost}")
+
+    def _armed(self, ax: AxisRuntime) -> None:
+        """The axis's streams are judged from now on: watchdogs start from here."""
+        d = ax.devices
+        enc, gyro = d.encoder.latest, d.gyro.latest
+        ax.position = ax.window_from = enc[0]
+        ax.enc_prev = enc[0]
+        ax.enc_counter, ax.gyro_counter = enc[2], gyro[2]
+        ax.enc_guard.seed(enc[0], enc[2])
+        ax.gyro_guard.seed(gyro[0], gyro[2])
+        ax.gyro_angle, ax.window_ticks, ax.window_quiet = 0.0, 0, [0, 0]
+        for bucket, link in zip(ax.buckets, (d.encoder, d.gyro, d.feedback)):
+            bucket.feed_total(error_total(link.health), 0.0)   # what came before is not judged
+            bucket.level = 0.0
+        j = 2 * ax.index
+        self._seen[j] = self._seen[j + 1] = None   # the next cycle consumes the latest readings
+        self._quiet[j] = self._quiet[j + 1] = 0
+        ax.fb_seen, ax.fb_quiet = d.feedback.latest[4], 0
+        ax.generator.hold(ax.position)
+        ax.lifecycle.sensors_live()
+        before = ", ".join(f"{s.name} {s.before['frames']} frames/"
+                           f"{sum(v for k, v in s.before.items() if k != 'frames')} errors" for s in ax.arming)
+        self._event("state", ax.name, None, f"sensors armed: idle (before arming, not judged: {before})")
+
+    def arm_now(self) -> None:
+        """Arm every axis that has readings at once, without the good-run wait: for tests and
+        tools that feed frames by hand (the loop arms by itself otherwise)."""
         for ax in self.axes:
-            ax.lifecycle.sensors_live()
-            ax.position = ax.window_from = ax.devices.encoder.latest[0]
-            ax.enc_counter, ax.gyro_counter = ax.devices.encoder.latest[2], ax.devices.gyro.latest[2]
-            ax.generator.hold(ax.position)
-            self._event("state", ax.name, None, "sensors live: idle")
+            if ax.lifecycle.state == STARTING and ax.devices.encoder.latest and ax.devices.gyro.latest:
+                if ax.devices.feedback.latest is None:   # no driver heard yet: nothing to baseline
+                    ax.devices.feedback.latest = (0.0, 0.0, 0.0, 0, self.clock())
+                for s, link in zip(ax.arming, (ax.devices.encoder, ax.devices.gyro, ax.devices.feedback)):
+                    s.observe(link.health)
+                self._armed(ax)
+
+    @property
+    def armed(self) -> bool:
+        return all(ax.lifecycle.state != STARTING for ax in self.axes)
 
     def _heartbeat(self, now: float, state: int) -> None:
         if now >= self._next_hb:
@@ -230,21 +301,73 @@ class Daemon:
     def _event(self, kind: str, axis: str | None, code: str | None, message: str) -> None:
         self.port.event({"t_s": self.t_now, "kind": kind, "axis": axis, "code": code, "message": message})
 
-    def _latch(self, ax: AxisRuntime | None, code: str, reason: str) -> None:
+    def _latch(self, ax: AxisRuntime | None, code: str, reason: str, lost: str | None = None,
+               category: int | None = None) -> None:
         """Latch a fault on ``ax`` (every axis for a turret fault, or for ``ax`` None),
-        stamped with the loop's time (as events are)."""
+        stamped with the loop's time (as events are). ``lost``: the sensor the fault makes
+        untrusted ("encoder" or "gyro"), so a controlled stop runs on the other;
+        ``category``: the stop category, default the fault table's (the e-stop's:
+        ``loop.estop_category``)."""
+        if category is None:
+            category = self.cfg.loop.estop_category if code == "estop" else SPECS[code].stop
         if ax is None or code in TURRET_FAULTS:
             for a in self.axes:
-                self._latch_one(a, code, reason)
+                self._latch_one(a, code, reason, lost, category)
         else:
-            self._latch_one(ax, code, reason)
+            self._latch_one(ax, code, reason, lost, category)
 
-    def _latch_one(self, ax: AxisRuntime, code: str, reason: str) -> None:
+    def _latch_one(self, ax: AxisRuntime, code: str, reason: str, lost: str | None, category: int) -> None:
         t = self.t_now
-        if ax.lifecycle.latch(code, reason, t):
+        lc = ax.lifecycle
+        trusted = "encoder" if lost == "gyro" else "gyro"
+        if category == 1:
+            j = 2 * ax.index + (1 if trusted == "gyro" else 0)
+            if (ax.controller.rate_loop is None or self._quiet[j] >= TRUSTED_QUIET_MAX
+                    or (lc.state == STOPPING and lost == ax.stop_sensor)):
+                category = 0   # no rate loop, or the sensor the ramp would run on is failing too
+        was = lc.state
+        new = lc.latch(code, reason, t, category)
+        if lc.state == STOPPING and was == ENABLED:
+            self._begin_controlled_stop(ax, trusted, code)
+        if not lc.output_on and ax.stop is not None:
+            self._end_controlled_stop(ax, f"cut by {code}: {reason}")
+        if new:
             ax.stepping = False
-            self.faults.append({"axis": ax.name, "code": code, "reason": reason, "t_s": t})
+            self.faults.append({"axis": ax.name, "code": code, "reason": reason, "t_s": t,
+                                "stop_category": category if was in (ENABLED, STOPPING) else None})
             self._event("fault", ax.name, code, reason)
+
+    def _begin_controlled_stop(self, ax: AxisRuntime, sensor: str, code: str) -> None:
+        lp = self.cfg.loop
+        v0 = ax.enc_rate if sensor == "encoder" else ax.gyro_guard.last
+        ax.stop = StopRamp(v0, ax.config.limits.accel_max_rad_s2, lp.ss1_time_limit_s, lp.ss1_tolerance_rad_s,
+                           lp.ss1_tolerance_ratio, lp.ss1_standstill_rad_s, lp.ss1_patience_cycles)
+        ax.stop_sensor = sensor
+        self.stops.append({"axis": ax.name, "code": code, "sensor": sensor, "t_start_s": self.t_now,
+                           "rate_rad_s": v0, "position_rad": ax.position,
+                           "ideal_distance_rad": ax.stop.ideal_distance_rad, "outcome": None,
+                           "t_end_s": None, "end_position_rad": None})
+        self._event("stop", ax.name, code, f"controlled stop (SS1) on the {sensor}: from {v0:.3f} rad/s at "
+                                           f"{ax.config.limits.accel_max_rad_s2:g} rad/s², ideal "
+                                           f"{ax.stop.ideal_distance_rad:.4f} rad")
+
+    def _end_controlled_stop(self, ax: AxisRuntime, outcome: str) -> None:
+        ax.stop = None
+        ax.lifecycle.stopped()
+        rec = next((s for s in reversed(self.stops) if s["axis"] == ax.name and s["outcome"] is None), None)
+        if rec is not None:
+            rec.update(outcome=outcome, t_end_s=self.t_now, end_position_rad=ax.position)
+        self._event("stop", ax.name, None, "controlled stop: at rest, output off, brake on" if outcome == DONE
+                    else f"controlled stop cut short, output off: {outcome}")
+
+    def _ramp(self, ax: AxisRuntime, rate: float, dt: float) -> float:
+        """One cycle of a controlled stop: the rate loop follows the monitored ramp."""
+        trusted = ax.enc_rate if ax.stop_sensor == "encoder" else rate
+        ref, verdict = ax.stop.update(trusted, dt)
+        if verdict is not None:
+            self._end_controlled_stop(ax, verdict)
+            return 0.0
+        return ax.controller.rate_loop.update(ref - trusted, dt)
 
     # -- enable / disable ----------------------------------------------------------------
     def _enable(self, ax: AxisRuntime) -> str | None:
@@ -265,10 +388,10 @@ class Daemon:
             self._event("state", ax.name, None, "disabled")
 
     def enable_all(self) -> None:
+        """Enable every idle axis (the profile's start); the driver hears a live host first."""
         self._next_hb = 0.0
-        self._heartbeat(self.clock(), HOST_STATE_RUNNING)  # the driver must hear a live host first
+        self._heartbeat(self.clock(), HOST_STATE_RUNNING)
         for ax in self.axes:
-            ax.lifecycle.sensors_live()
             self._enable(ax)
         self.profile.start({ax.name: ax.generator.position for ax in self.axes})
 
@@ -288,80 +411,37 @@ class Daemon:
                  ax.devices.feedback)
                 for ax in self.axes]
 
-    def cycle(self, t_profile: float, dt: float, now: float, lateness_ns: int) -> None:
+    def cycle(self, t: float, dt: float, now: float, lateness_ns: int) -> None:
         pc = time.perf_counter_ns
         t0 = pc()
-        self.t_now = t_profile
+        self.t_now = t
         plan = self._plan_cache
         reads = []
-        ages = self.max_age_s
-        seen, quiet = self._seen, self._quiet
-        limit = self._stale_cycles
         for k, entry in enumerate(plan):
-            ax = entry[0]
-            enc, gyro = entry[1].latest, entry[2].latest
-            if enc is None or gyro is None:
-                self._latch(ax, "no_readings", "no sensor readings")
-                reads.append((ax.position, 0.0))
-                continue
-            # Staleness counts the cycles this loop ran without a new reading, so a freeze of
-            # the whole machine (the loop stalls too, and skips its missed cycles) is not a
-            # sensor fault; a silent sensor or a stalled data path is, after ``limit`` cycles.
-            for j, (reading, name) in ((2 * k, (enc, "encoder")), (2 * k + 1, (gyro, "gyro"))):
-                if reading[1] != seen[j]:
-                    seen[j] = reading[1]
-                    quiet[j] = 0
-                else:
-                    quiet[j] += 1
-                age = now - reading[1]
-                if age > ages[j]:
-                    ages[j] = age
-                if quiet[j] > self.max_quiet[j + k]:
-                    self.max_quiet[j + k] = quiet[j]
-                if quiet[j] >= limit:
-                    self._latch(ax, f"stale_{name}", f"stale {name}: no new reading for {quiet[j]} cycles "
-                                                     f"({1e3 * age:.1f} ms)")
-            pos = unwrap(ax.position, enc[0]) if ax.config.limits.continuous else enc[0]
-            ax.position = pos
-            # Gyro against encoder, by the devices' sample counters (not the loop's timing):
-            # each gyro sample stands for the ticks since the previous one.
-            if quiet[2 * k + 1] == 0:
-                ax.gyro_angle += gyro[0] * ((gyro[2] - ax.gyro_counter) & 0xFF) * self.device_period_s
-                ax.gyro_counter = gyro[2]
-            if quiet[2 * k] == 0:
-                ax.window_ticks += (enc[2] - ax.enc_counter) & 0xFF
-                ax.enc_counter = enc[2]
-            self._check_feedback(ax, entry[10].latest)
-            reads.append((pos, gyro[0]))
+            reads.append(self._read_axis(k, entry, now, t))
         self._slow_dt += dt
         if self.cycles % SLOW_CHECK_EVERY == 0:
             self._slow_checks(self._slow_dt)
             self._slow_dt = 0.0
         t1 = pc()
-        profile = self.profile
         outs = []
         for entry, (pos, rate) in zip(plan, reads):
-            ax = entry[0]
-            if ax.lifecycle.state == ENABLED:
-                gen = entry[3]
-                if self.has_profile:
-                    target = profile.due(ax.name, t_profile)
-                    if target is not None:
-                        gen.hold(target)  # a profile move is a step of the reference
-                        ax.guard.stepped(target - pos)
-                ref = gen.update(dt)
-                tripped = ax.guard.motion(ref, pos, rate)
-                if tripped is not None:
-                    self._latch(ax, *tripped)
-                    ref, u = pos, 0.0
-                else:
-                    u = ax.controller.update(ref, pos, rate, dt)
-            else:
+            try:
+                ref, u = self._update_axis(entry, pos, rate, t, dt)
+            except Exception as err:  # one axis's computation must never stop the cycle
+                self._latch(entry[0], "control_error", f"{type(err).__name__} in the update: {err}")
                 ref, u = pos, 0.0
             outs.append((ref, u))
         t2 = pc()
-        frames = [entry[4].encode(entry[0].mode if entry[0].enabled else MODE_OFF, entry[0].enabled, u)
-                  for entry, (_, u) in zip(plan, outs)]
+        frames = []
+        for entry, (_, u) in zip(plan, outs):
+            ax, link = entry[0], entry[4]
+            on = ax.lifecycle.output_on
+            frame = link.encode(ax.mode if on else MODE_OFF, on, u if on else 0.0)
+            if frame is None:   # a setpoint the frame cannot carry: this axis off, the cycle goes on
+                self._latch(ax, "control_error", f"setpoint {u!r} does not fit the command frame")
+                frame = link.encode(MODE_OFF, False, 0.0)
+            frames.append(frame)
         t3 = pc()
         port = self.port
         self._heartbeat(now, HOST_STATE_RUNNING)  # first: a driver must never hear a command from a stale host
@@ -373,7 +453,7 @@ class Daemon:
         tr = self.trace
         n = tr.n
         if n < tr.capacity:
-            tr.t[n] = t_profile
+            tr.t[n] = t
             tr.lateness_ns[n] = lateness_ns
             st = self._stage_arrays
             st[0][n], st[1][n], st[2][n], st[3][n], st[4][n] = t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0
@@ -383,15 +463,109 @@ class Daemon:
             tr.n = n + 1
         self.cycles += 1
         self._last_lateness_ns, self._last_compute_ns = lateness_ns, t4 - t0
-        self._telemetry(t_profile, reads, outs)
-        req = port.poll()
-        if req is not None:
+        self._telemetry(t, reads, outs)
+        self._commands()
+
+    def _commands(self) -> None:
+        """At the cycle boundary: every safety command waiting (estop, disable, stop) first,
+        then at most one other command (see :meth:`NullPort.poll`)."""
+        for req in self.port.poll_all():
             req_id, cmd = req
             try:
                 reply = self.handle(cmd)
             except Exception as err:  # a command must never take the loop down
                 reply = C.refuse(f"internal error: {type(err).__name__}: {err}")
-            port.reply(req_id, reply)
+            self.port.reply(req_id, reply)
+
+    def _read_axis(self, k: int, entry, now: float, t: float) -> tuple[float, float]:
+        """The read stage of one axis: staleness, plausibility, unwrapping, the rate checks'
+        bookkeeping, driver feedback. Returns (position, gyro rate)."""
+        ax = entry[0]
+        enc, gyro = entry[1].latest, entry[2].latest
+        if ax.lifecycle.state == STARTING:
+            self._arm_step(ax, t)
+            return (ax.position, 0.0)
+        if enc is None or gyro is None:
+            self._latch(ax, "no_readings", "no sensor readings")
+            return (ax.position, 0.0)
+        # Staleness counts the cycles this loop ran without a new reading, so a freeze of the
+        # whole machine (the loop stalls too, and skips its missed cycles) is not a sensor
+        # fault; a silent sensor or a stalled data path is, after ``limit`` cycles. A reading
+        # the plausibility guard rejects is no new reading.
+        seen, quiet, limit = self._seen, self._quiet, self._stale_cycles
+        fresh = [False, False]
+        for i, (reading, link, guard, name) in enumerate(((enc, entry[1], ax.enc_guard, "encoder"),
+                                                          (gyro, entry[2], ax.gyro_guard, "gyro"))):
+            j = 2 * k + i
+            if reading[1] != seen[j]:
+                seen[j] = reading[1]
+                if guard.check(reading[0], reading[2]):
+                    fresh[i] = True
+                else:
+                    link.health.implausible += 1
+            if fresh[i]:
+                quiet[j] = 0
+            else:
+                quiet[j] += 1
+            age = now - reading[1]
+            if age > self.max_age_s[j]:
+                self.max_age_s[j] = age
+            if quiet[j] > self.max_quiet[j + k]:
+                self.max_quiet[j + k] = quiet[j]
+            if quiet[j] > ax.window_quiet[i]:
+                ax.window_quiet[i] = quiet[j]
+            if quiet[j] >= limit:
+                self._latch(ax, f"stale_{name}", f"stale {name}: no new reading for {quiet[j]} cycles "
+                                                 f"({1e3 * age:.1f} ms)", lost=name)
+        raw = ax.enc_guard.last
+        pos = unwrap(ax.position, raw) if ax.config.limits.continuous else raw
+        if fresh[0]:
+            ticks = (ax.enc_guard.counter - ax.enc_counter) & 0xFF
+            if ticks:
+                span = ticks * self.device_period_s
+                beta = 1.0 - math.exp(-span / ENC_RATE_TAU_S)
+                ax.enc_rate += beta * ((pos - ax.enc_prev) / span - ax.enc_rate)
+            ax.enc_prev = pos
+            ax.window_ticks += ticks
+            ax.enc_counter = ax.enc_guard.counter
+        ax.position = pos
+        rate = ax.gyro_guard.last
+        # Gyro against encoder, by the devices' sample counters (not the loop's timing):
+        # each gyro sample stands for the ticks since the previous one.
+        if fresh[1]:
+            ax.gyro_angle += rate * ((ax.gyro_guard.counter - ax.gyro_counter) & 0xFF) * self.device_period_s
+            ax.gyro_counter = ax.gyro_guard.counter
+        self._check_feedback(ax, entry[10].latest)
+        return (pos, rate)
+
+    def _update_axis(self, entry, pos: float, rate: float, t: float, dt: float) -> tuple[float, float]:
+        """The update stage of one axis: (reference, command)."""
+        ax = entry[0]
+        state = ax.lifecycle.state
+        if state == STOPPING:
+            u = self._ramp(ax, rate, dt)
+            if not math.isfinite(u):
+                self._latch(ax, "control_error", f"the stop ramp's command is {u!r}")
+                return pos, 0.0
+            return pos, u
+        if state != ENABLED:
+            return pos, 0.0
+        gen = entry[3]
+        if self.has_profile and self.profile_t0 is not None:
+            target = self.profile.due(ax.name, t - self.profile_t0)
+            if target is not None:
+                gen.hold(target)  # a profile move is a step of the reference
+                ax.guard.stepped(target - pos)
+        ref = gen.update(dt)
+        tripped = ax.guard.motion(ref, pos, rate)
+        if tripped is not None:
+            self._latch(ax, *tripped)
+            return (pos, self._ramp(ax, rate, dt)) if ax.lifecycle.state == STOPPING else (pos, 0.0)
+        u = ax.controller.update(ref, pos, rate, dt)
+        if not (math.isfinite(u) and math.isfinite(ref)):
+            self._latch(ax, "control_error", f"non-finite value in the update: reference {ref!r}, command {u!r}")
+            return pos, 0.0
+        return ref, u
 
     def _check_feedback(self, ax: AxisRuntime, fb) -> None:
         """Driver feedback: staleness, fault bits (while enabled), current, voltage, temperature."""
@@ -404,7 +578,7 @@ class Daemon:
                 self._latch(ax, "stale_feedback", f"stale driver feedback: none for {ax.fb_quiet} cycles")
             return
         ax.fb_seen, ax.fb_quiet = fb[4], 0
-        if fb[3] and ax.lifecycle.state == ENABLED:
+        if fb[3] and ax.lifecycle.output_on:
             self._latch(ax, driver_fault_code(fb[3]), f"driver reports fault bits {fb[3]:#04x} "
                         f"({', '.join(c for k, c in enumerate(DRIVER_BITS) if fb[3] & (1 << k))})")
         tripped = ax.guard.feedback(fb[0], fb[1], fb[2])
@@ -414,18 +588,24 @@ class Daemon:
     def _slow_checks(self, dt: float) -> None:
         """Every SLOW_CHECK_EVERY cycles: link errors per stream, CAN error frames, bus-off."""
         for ax in self.axes:
+            if ax.lifecycle.state == STARTING:
+                continue
             d = ax.devices
             for bucket, (name, link) in zip(ax.buckets, (("encoder", d.encoder), ("gyro", d.gyro),
                                                           ("feedback", d.feedback))):
                 h = link.health
-                if bucket.feed_total(h.crc_errors + h.length_errors + h.counter_gaps + h.late, dt):
+                if bucket.feed_total(error_total(h), dt):
                     self._latch(ax, "link_errors", f"{name}: {h.crc_errors} CRC, {h.length_errors} length, "
-                                                   f"{h.counter_gaps} counter-gap, {h.late} late errors so "
-                                                   f"far, more than "
+                                                   f"{h.counter_gaps} counter-gap, {h.late} late, "
+                                                   f"{h.implausible} implausible errors so far, more than "
                                                    f"{bucket.capacity:g} within "
-                                                   f"{self.cfg.loop.link_errors_window_s:g} s")
+                                                   f"{self.cfg.loop.link_errors_window_s:g} s",
+                                lost=name if name != "feedback" else None,
+                                category=None if name != "feedback" else 0)
         lp = self.cfg.loop
         for ax in self.axes:
+            if ax.lifecycle.state == STARTING:
+                continue
             # Gyro against encoder over a window: their difference is the gyro's error plus the
             # deck's rate (the gyro is inertial, the encoder relative to the deck). Integrated,
             # not differentiated, so the sampling of either stream does not matter.
@@ -433,12 +613,20 @@ class Daemon:
             if window_s >= lp.rate_check_window_s:
                 mismatch = (ax.gyro_angle - (ax.position - ax.window_from)) / window_s
                 if abs(mismatch) > lp.rate_mismatch_max_rad_s:
+                    # A sensor that fell silent within the window is the one lost; otherwise
+                    # which one lies is unknown (category 0).
+                    enc_q, gyro_q = ax.window_quiet
+                    lost = ("encoder" if enc_q >= SILENT_IN_WINDOW and enc_q >= gyro_q else
+                            "gyro" if gyro_q >= SILENT_IN_WINDOW else None)
                     self._latch(ax, "sensor_mismatch", f"gyro and encoder disagree by {mismatch:.3f} rad/s over "
-                                                       f"{1e3 * window_s:.0f} ms")
+                                                       f"{1e3 * window_s:.0f} ms"
+                                + (f" (the {lost} silent for {max(enc_q, gyro_q)} cycles of it)" if lost else ""),
+                                lost=lost, category=1 if lost else 0)
                 ax.last_mismatch = mismatch
                 if abs(mismatch) > ax.max_mismatch:
                     ax.max_mismatch = abs(mismatch)
                 ax.gyro_angle, ax.window_from, ax.window_ticks = 0.0, ax.position, 0
+                ax.window_quiet = [0, 0]
         st = self.transport.stats
         if st.bus_off:
             self._latch(None, "bus_off", f"{self.transport.name}: the CAN controller is bus-off")
@@ -481,12 +669,8 @@ class Daemon:
         return ax
 
     def _in_limits(self, ax: AxisRuntime, target: float) -> str | None:
-        lim = ax.config.limits
-        if lim.position_min_rad is not None and target < lim.position_min_rad:
-            return f"{target:.6g} rad is below the {ax.name} limit {lim.position_min_rad:g} rad"
-        if lim.position_max_rad is not None and target > lim.position_max_rad:
-            return f"{target:.6g} rad is above the {ax.name} limit {lim.position_max_rad:g} rad"
-        return None
+        from .validate import in_limits
+        return in_limits(ax.name, ax.config.limits, target)
 
     def handle(self, cmd) -> dict:
         """Apply one command; the reply says ok or why not."""
@@ -529,35 +713,37 @@ class Daemon:
                 self._event("state", ax.name, None, "fault cleared: idle")
             return {"ok": True, "cleared": cleared}
         ax = targets[0] if targets else None
+        if verb in ("move", "rate", "step", "gains"):
+            # Every field against the axis's limits and state (turretd.daemon.validate):
+            # refused with the field, never clipped.
+            from . import validate as V
+            # A step's reference is where the step goes, not where the axis is: a move or jog
+            # that takes over starts from where the axis is (checked so, then rebased).
+            gen = (V.GeneratorView(ax.position, ax.position, HOLD) if ax.stepping and verb in ("move", "rate")
+                   else ax.generator)
+            refusal = V.check(cmd, ax.config, ax.rate_limit, gen, ax.controller.structure, ax.name,
+                              self.period_s, ax.choice)
+            if refusal is not None:
+                return refusal
+            if ax.stepping and verb in ("move", "rate"):
+                gyro = ax.devices.gyro.latest
+                ax.generator.rebase(ax.position, gyro[0] if gyro else 0.0)
         if verb == "stop":
             for a in targets:
                 if a.lifecycle.state == ENABLED:
+                    if a.stepping:   # stop where the axis is, not at the step's end
+                        gyro = a.devices.gyro.latest
+                        a.generator.rebase(a.position, gyro[0] if gyro else 0.0)
                     a.stepping = False
                     a.generator.stop()
             return {"ok": True}
         if verb == "move":
-            target = cmd.position_rad + (ax.generator.target if cmd.relative and ax.generator.mode == MOVE
-                                         else ax.generator.position if cmd.relative else 0.0)
-            if ax.config.limits.continuous and not cmd.relative:
-                target = nearest_equivalent(ax.generator.position, cmd.position_rad)  # the short way
-            refusal = self._in_limits(ax, target)
-            if cmd.rate_rad_s is not None and not 0 < cmd.rate_rad_s <= ax.rate_limit:
-                refusal = refusal or f"rate {cmd.rate_rad_s:g} rad/s outside (0, {ax.rate_limit:g}]"
-            if cmd.accel_rad_s2 is not None and not 0 < cmd.accel_rad_s2 <= ax.config.limits.accel_max_rad_s2:
-                refusal = refusal or (f"acceleration {cmd.accel_rad_s2:g} rad/s² outside "
-                                      f"(0, {ax.config.limits.accel_max_rad_s2:g}]")
-            if refusal:
-                return C.refuse(refusal)
+            target = V.move_target(cmd, ax.config.limits, ax.generator)  # the short way on a continuous axis
             ax.stepping = False
             ax.guard.smooth()
             ax.generator.move_to(target, cmd.rate_rad_s, cmd.accel_rad_s2)
             return {"ok": True, "target_rad": target}
         if verb == "rate":
-            if abs(cmd.rate_rad_s) > ax.rate_limit:
-                return C.refuse(f"rate {cmd.rate_rad_s:g} rad/s beyond the {ax.name} limit {ax.rate_limit:g} rad/s")
-            lim = ax.config.limits
-            if lim.position_min_rad is not None or lim.position_max_rad is not None:
-                return C.refuse(f"{ax.name} has position limits: jog it with moves, not at a rate")
             ax.stepping = False
             ax.guard.smooth()
             ax.generator.jog(cmd.rate_rad_s, cmd.accel_rad_s2)
@@ -565,11 +751,6 @@ class Daemon:
         if verb == "step":
             start = ax.generator.position
             target = start + cmd.amplitude_rad
-            refusal = self._in_limits(ax, target)
-            if cmd.amplitude_rad == 0 or not 0 < cmd.duration_s <= 600:
-                refusal = refusal or "a step needs a non-zero amplitude and a duration in (0, 600] s"
-            if refusal:
-                return C.refuse(refusal)
             ax.generator.hold(target)
             ax.guard.stepped(target - ax.position)
             ax.stepping = True
@@ -648,13 +829,21 @@ class Daemon:
         return {"turret": self.turret.name, "axes": axes, "t_s": self.t_now,
                 "loop": {"rate_hz": self.cfg.loop.rate_hz, "cycles": self.cycles,
                          "missed_cycles": self.missed_cycles,
-                         "lateness_us": self._last_lateness_ns / 1e3, "compute_us": self._last_compute_ns / 1e3}}
+                         "lateness_us": self._last_lateness_ns / 1e3, "compute_us": self._last_compute_ns / 1e3,
+                         "unknown_frames": self.router.unknown}}
 
     # -- whole runs ---------------------------------------------------------------------
     def _done(self, t: float, stop) -> bool:
-        if stop.is_set():
+        if stop.is_set() or self.startup_error is not None:
             return True
-        return self.has_profile and self.cfg.profile.then == "exit" and t >= self.cfg.profile.duration_s
+        return (self.has_profile and self.cfg.profile.then == "exit" and self.profile_t0 is not None
+                and t - self.profile_t0 >= self.cfg.profile.duration_s)
+
+    def _after_cycle(self, t: float) -> None:
+        """Start the profile once every axis is armed (its time starts then)."""
+        if self.has_profile and self.profile_t0 is None and self.armed:
+            self.enable_all()
+            self.profile_t0 = t + self.period_s   # profile time 0 is the next cycle, the first enabled
 
     def _begin_rest(self) -> float:
         """Shutdown: every enabled axis decelerates to rest; returns the rest deadline (s of loop time)."""
@@ -666,43 +855,32 @@ class Daemon:
         return REST_TIMEOUT_S
 
     def _at_rest(self) -> bool:
-        return all(ax.lifecycle.state != ENABLED or ax.generator.mode == HOLD for ax in self.axes)
+        return all(ax.lifecycle.state != STOPPING and (ax.lifecycle.state != ENABLED or ax.generator.mode == HOLD)
+                   for ax in self.axes)
 
-    def run_realtime(self, stop) -> None:
-        timer = DeadlineTimer(self.period_s)
-        prev = timer.t0_ns
+    def run(self, pacer, stop) -> None:
+        """The cycle, paced by ``pacer`` (:class:`RealtimePacer` or :class:`LockstepPacer`),
+        until ``stop`` or the profile's end; then the axes are brought to rest and disabled.
+        A start-up that failed (a stream never armed) ends the run: ``startup_error`` says why."""
         rest_until = None
         while True:
-            wake = timer.wait()
-            dt = (wake.woke_ns - prev) / 1e9
-            prev = wake.woke_ns
-            t = wake.index * self.period_s
-            self.note_missed(wake.missed, dt, t)
+            t, dt, lateness_ns = pacer.next(self)
             if rest_until is None and self._done(t, stop):
                 rest_until = t + self._begin_rest()
-            if rest_until is not None and (self._at_rest() or t >= rest_until):
-                break
-            self.cycle(t, dt, self.clock(), wake.lateness_ns)
-        self.disable_all()
-
-    def run_lockstep(self, stop) -> None:
-        timeout = self.cfg.loop.lockstep_timeout_s
-        rest_until = None
-        k = 0
-        while True:
-            t = k * self.period_s
-            if rest_until is None and self._done(t, stop):
-                rest_until = t + self._begin_rest()
-                if stop.is_set():
+                if pacer.stop_at_once and stop.is_set() or self.startup_error is not None:
                     break
             if rest_until is not None and (self._at_rest() or t >= rest_until):
                 break
-            if k > 0:
-                self.host.sync(k)
-            self._await_tick(k & 0xFF, timeout)
-            self.cycle(t, self.period_s, self.clock(), 0)
-            k += 1
+            pacer.before_cycle(self, t)
+            self.cycle(t, dt, self.clock(), lateness_ns)
+            self._after_cycle(t)
         self.disable_all()
+
+    def run_realtime(self, stop) -> None:
+        self.run(RealtimePacer(self.period_s), stop)
+
+    def run_lockstep(self, stop) -> None:
+        self.run(LockstepPacer(self.period_s, self.cfg.loop.lockstep_timeout_s), stop)
 
     def _await_tick(self, counter: int, timeout: float) -> None:
         deadline = self.clock() + timeout
@@ -724,7 +902,8 @@ class Daemon:
         t = np.frombuffer(tr.t, dtype=float)[:n]
         out = {"axes": {}, "faults": self.faults, "cycles": n, "transport": self.transport.stats.as_dict(),
                "transport_name": self.transport.name,
-               "serial_links": {t_.name: t_.stats.as_dict() for t_ in self.extra_transports}}
+               "serial_links": {t_.name: t_.stats.as_dict() for t_ in self.extra_transports},
+               "unknown_frames": self.router.unknown}
         for ax in self.axes:
             s = {k: np.frombuffer(v, dtype=float)[:n] for k, v in tr.signals[ax.name].items()}
             moves = self.profile.moves[ax.name]
@@ -736,8 +915,10 @@ class Daemon:
                 "encoder": ax.devices.encoder.health.as_dict(), "gyro": ax.devices.gyro.health.as_dict(),
                 "feedback": ax.devices.feedback.health.as_dict()}, "commands_refused": ax.devices.command.refused}
             if moves:
+                t0 = self.profile_t0 or 0.0   # the profile's times count from its start
                 t_move, target = moves[0]
-                t_end = moves[1][0] if len(moves) > 1 else self.cfg.profile.duration_s
+                t_end = (moves[1][0] if len(moves) > 1 else self.cfg.profile.duration_s) + t0
+                t_move += t0
                 sel = (t >= t_move) & (t < t_end)
                 if sel.sum() >= 2:
                     y = s["position"][sel]

@@ -62,9 +62,10 @@ def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
         if hub is not None:
             hub.start()
         where = hub.url if hub is not None else f"{cfg.sim.bus.interface}:{cfg.sim.bus.channel}"
-        ready(f"turretd sim: ready, {len(sim.names)} axes ({', '.join(sim.names)}), "
-              f"{'lock-step' if lockstep else 'real time'}, serving {where}")
-        sim.run(stop)
+        # "ready" only once the physics is compiled and every device sends at its rate.
+        sim.run(stop, on_running=lambda: ready(
+            f"turretd sim: ready, {len(sim.names)} axes ({', '.join(sim.names)}), "
+            f"{'lock-step' if lockstep else 'real time'}, serving {where}"))
     finally:
         if inject is not None:
             inject.close()
@@ -76,7 +77,8 @@ def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
     return {"ticks": sim.stats.ticks, "syncs": sim.stats.syncs, "overruns": sim.stats.overruns,
             "injections": sim.faults.log,
             "watchdog_trips": [d.trips for d in sim.stats.drivers],
-            "bad_commands": [d.bad_commands for d in sim.stats.drivers]}
+            "bad_commands": [d.bad_commands for d in sim.stats.drivers],
+            "bad_heartbeats": sim.stats.bad_heartbeats}
 
 
 def start_telemetry(cfg: HilConfig, n_axes: int):
@@ -116,7 +118,9 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
 
     ``transport`` and ``stop`` may be given (tests, embedding); otherwise the configured bus
     is opened and SIGTERM/SIGINT stop the run. With profile moves the axes are enabled and
-    the profile runs; without, the axes stay idle until commanded.
+    the profile runs once the loop has armed every device stream; without, the axes stay
+    idle until commanded. A stream not armed within ``loop.startup_timeout_s`` of the loop's
+    first cycle fails the start-up (TurretdError naming it).
     """
     from .notify import LoopHealth, Notifier
     lockstep = cfg.loop.lockstep if lockstep is None else lockstep
@@ -138,9 +142,7 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
     wall = 0.0
     try:
         daemon.start()  # the reader thread starts before the loop raises its priority
-        daemon.wait_for_devices(cfg.loop.startup_timeout_s, lockstep)
-        if cfg.profile.moves:
-            daemon.enable_all()
+        daemon.wait_for_devices(cfg.loop.startup_timeout_s, lockstep)  # heard at all; armed by the loop
         notifier.start_watchdog(LoopHealth(daemon), lambda: _status_line(daemon))
         if not lockstep:
             lc = cfg.loop
@@ -172,7 +174,10 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
             if proc.is_alive():
                 proc.terminate()
         notifier.close()
+    if daemon.startup_error is not None:
+        raise TurretdError(daemon.startup_error)
     result = daemon.result()
+    result["profile_start_s"] = daemon.profile_t0   # loop time of the profile's t = 0 (once armed)
     result["mode"] = "lockstep" if lockstep else "realtime"
     result["wall_s"] = wall
     result["realtime"] = rt.as_dict() if rt else None

@@ -4,15 +4,22 @@
   :class:`~turretd.telemetry.ring.Ring`; a full ring drops and counts, never waits;
 * raw frames: one record per frame sent or received, into a second ring;
 * commands in, replies and events out: one pipe to the telemetry process. The loop asks
-  ``poll()`` once per cycle, which does not block. Replies and events are rare and small.
+  ``poll_all()`` once per cycle, which does not block: safety commands first, then one other
+  per cycle. Replies and events are rare and small.
 """
 
 from __future__ import annotations
 
+import collections
 import multiprocessing.connection
+import time
 
 from .records import FRAME_RECORD, state_struct
 from .ring import Ring
+
+SAFETY_VERBS = frozenset(("estop", "disable", "stop"))   # applied at the next cycle, whatever waits
+READ_MAX = 64        # messages read from the pipe per cycle at most
+WAITING_MAX = 64     # other commands waiting for the loop at most
 
 
 class DaemonPort:
@@ -24,6 +31,8 @@ class DaemonPort:
         self.decimation = max(1, decimation)
         self._k = 0
         self.pipe_errors = 0
+        self._waiting: collections.deque = collections.deque()
+        self._sent_at: dict = {}
 
     @property
     def names(self) -> dict:
@@ -40,15 +49,34 @@ class DaemonPort:
         if ring is not None and data is not None:
             ring.push(t, direction, frame_id, len(data), bytes(data))
 
-    def poll(self):
+    def poll_all(self) -> list:
+        """The commands to apply at this cycle boundary, without blocking: everything in the
+        pipe is read (up to ``READ_MAX``), every safety command (estop, disable, stop) is
+        returned at once, the others wait their turn in arrival order, one per cycle, in a
+        bounded queue (a full queue refuses at once: the loop never falls behind a flood)."""
+        safety = []
         try:
-            if self.conn.poll():
+            for _ in range(READ_MAX):
+                if not self.conn.poll():
+                    break
                 msg = self.conn.recv()
-                if msg[0] == "cmd":
-                    return msg[1], msg[2]
+                if msg[0] != "cmd":
+                    continue
+                verb = type(msg[2]).__struct_config__.tag
+                if verb in SAFETY_VERBS:
+                    safety.append((msg[1], msg[2]))
+                    if len(msg) > 3:   # sent at (CLOCK_MONOTONIC, shared by the processes)
+                        self._sent_at[msg[1]] = msg[3]
+                elif len(self._waiting) >= WAITING_MAX:
+                    self.reply(msg[1], {"ok": False, "reason": f"the loop is busy: {WAITING_MAX} commands "
+                                                               f"waiting; try again"})
+                else:
+                    self._waiting.append((msg[1], msg[2]))
         except (EOFError, OSError):
             self.pipe_errors += 1
-        return None
+        if self._waiting:
+            safety.append(self._waiting.popleft())
+        return safety
 
     def _send(self, msg) -> None:
         try:
@@ -57,6 +85,9 @@ class DaemonPort:
             self.pipe_errors += 1
 
     def reply(self, req_id, reply: dict) -> None:
+        sent = self._sent_at.pop(req_id, None)
+        if sent is not None:   # a safety command: how long it waited for the loop
+            reply = {**reply, "loop_wait_ms": round(1e3 * (time.monotonic() - sent), 3)}
         self._send(("reply", req_id, reply))
 
     def event(self, event: dict) -> None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import queue
 import signal
 import threading
 import time
@@ -61,11 +62,13 @@ def zenoh_config(listen: list[str], connect: list[str], mode: str = "peer", user
 
 
 READ_ONLY_VERBS = ("status", "faults", "config")
+SAFETY_VERBS = frozenset(("estop", "disable", "stop"))   # a worker of their own: never behind a flood
+COALESCED_VERBS = frozenset(("status", "faults", "config"))   # waiting together: one loop request
 
 
 def acl_rules(access) -> dict:
-    """Zenoh access control for the daemon's session: deny by default; observers watch and
-    ask read-only questions; operators also command."""
+    """Zenoh access control for the daemon's session: deny by default; observers watch,
+    ask read-only questions and the payload schemas; operators also command."""
     watch_in = {"id": "watch-in", "permission": "allow", "flows": ["ingress"],
                 "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
                 "key_exprs": ["turret/**"]}
@@ -75,10 +78,14 @@ def acl_rules(access) -> dict:
            "key_exprs": [f"turret/*/cmd/{v}" for v in READ_ONLY_VERBS]}
     command = {"id": "command", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
                "key_exprs": ["turret/*/cmd/**"]}
+    schema = {"id": "schema", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
+              "key_exprs": ["turret/*/schema/**"]}
     subjects, policies = [], []
     for role, rules, users, cns in (
-            ("operators", ["watch-in", "watch-out", "command"], access.operators, access.cert_common_names_operators),
-            ("observers", ["watch-in", "watch-out", "ask"], access.observers, access.cert_common_names_observers)):
+            ("operators", ["watch-in", "watch-out", "command", "schema"], access.operators,
+             access.cert_common_names_operators),
+            ("observers", ["watch-in", "watch-out", "ask", "schema"], access.observers,
+             access.cert_common_names_observers)):
         ids = []
         if users:
             subjects.append({"id": f"{role}-by-name", "usernames": users})
@@ -88,8 +95,16 @@ def acl_rules(access) -> dict:
             ids.append(f"{role}-by-cert")
         if ids:
             policies.append({"id": role, "rules": rules, "subjects": ids})
-    return {"enabled": True, "default_permission": "deny", "rules": [watch_in, watch_out, ask, command],
+    return {"enabled": True, "default_permission": "deny", "rules": [watch_in, watch_out, ask, command, schema],
             "subjects": subjects, "policies": policies}
+
+
+def _finish(query) -> None:
+    """Finalise a query answered outside its callback (else the client waits for its timeout)."""
+    try:
+        query.drop()
+    except Exception:
+        pass
 
 
 class _StepCollector:
@@ -132,6 +147,12 @@ class TelemetryService:
         self.prefix = f"turret/{self.name}"
         self.stop = threading.Event()
         self._send_lock = threading.Lock()
+        self._safety_q: queue.Queue = queue.Queue()
+        self._general_q: queue.Queue = queue.Queue(maxsize=10_000)
+        self._workers = [threading.Thread(target=self._worker, args=(q,), name=f"telemetry-{n}", daemon=True)
+                         for n, q in (("safety", self._safety_q), ("commands", self._general_q))]
+        for w in self._workers:
+            w.start()
         self._pending: dict[int, list] = {}
         self._ids = itertools.count(1)
         self._collectors: list[_StepCollector] = []
@@ -167,44 +188,120 @@ class TelemetryService:
         self.token = s.liveliness().declare_token(f"{self.prefix}/alive")
 
     def _on_schema(self, query) -> None:
+        """``schema/command``: the requests, with every field's range; ``schema/command_log``
+        (and the recording's ``command`` channel): a request with its reply; the others: the
+        telemetry records."""
         kind = str(query.key_expr).rsplit("/", 1)[-1]
         try:
-            body = json.dumps(json_schema(kind)).encode()
+            schema = (C.request_schema() if kind == "command" else
+                      json_schema("command" if kind == "command_log" else kind))
+            body = json.dumps(schema).encode()
         except KeyError:
             body = json.dumps(C.refuse(f"no schema {kind!r}")).encode()
         query.reply(query.key_expr, body)
 
     def _on_query(self, query) -> None:
-        verb = str(query.key_expr).rsplit("/", 1)[-1]
-        payload = query.payload.to_bytes() if query.payload is not None else b""
+        """Every query gets exactly one reply: the loop's, a refusal, or an internal error."""
+        verb, payload = "?", b""
         try:
-            cmd = C.parse(verb, payload)
-        except ValueError as err:
-            self._answer(query, verb, payload, C.refuse(str(err)))
-            return
-        if verb == "step":
-            threading.Thread(target=self._run_step, args=(query, cmd, payload), daemon=True).start()
-            return
-        self._answer(query, verb, payload, self.request(cmd))
+            verb = str(query.key_expr).rsplit("/", 1)[-1]
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                cmd = C.parse(verb, payload)
+            except ValueError as err:
+                self._answer(query, verb, payload, C.refuse(str(err), getattr(err, "field", None)))
+                return
+            if verb == "step":
+                def run_step():
+                    try:
+                        self._run_step(query, cmd, payload)
+                    except Exception as err:  # the step's thread answers too, whatever happens
+                        self._answer(query, verb, payload, C.refuse(f"internal error: {type(err).__name__}: {err}"))
+                threading.Thread(target=run_step, daemon=True).start()
+                return
+            # The callback only hands the query on: a worker waits for the loop, so no query
+            # ever waits behind another one in Zenoh's callback thread. Safety commands have a
+            # worker of their own and pre-empt everything queued at the loop
+            # (:meth:`turretd.telemetry.port.DaemonPort.poll_all`).
+            queue_ = self._safety_q if verb in SAFETY_VERBS else self._general_q
+            try:
+                queue_.put_nowait((query, verb, payload, cmd))
+                return
+            except queue.Full:
+                reply = C.refuse(f"too many requests waiting ({queue_.maxsize}); try again")
+        except Exception as err:  # never leave a client without an answer
+            reply = C.refuse(f"internal error: {type(err).__name__}: {err}")
+        self._answer(query, verb, payload, reply)
+
+    def _worker(self, q: queue.Queue) -> None:
+        """Answer the queued queries in order. Read-only queries waiting together (a flood of
+        ``status`` from any number of sessions) are answered by one request to the loop."""
+        while True:
+            item = q.get()
+            if item is None:
+                return
+            batch = [item]
+            if item[1] in COALESCED_VERBS:
+                rest = []
+                while True:
+                    try:
+                        other = q.get_nowait()
+                    except queue.Empty:
+                        break
+                    if other is None:
+                        q.put(None)
+                        break
+                    (batch if other[1] == item[1] else rest).append(other)
+                for other in rest:   # other verbs keep their order behind this batch
+                    q.put(other)
+            try:
+                reply = self.request(item[3])
+            except Exception as err:
+                reply = C.refuse(f"internal error: {type(err).__name__}: {err}")
+            for query, verb, payload, _ in batch:
+                try:
+                    self._answer(query, verb, payload, reply)
+                except Exception:
+                    pass
+                finally:
+                    _finish(query)
+            del item, batch, query   # no reference left: the query is final
+
 
     def _answer(self, query, verb: str, payload: bytes, reply: dict) -> None:
+        """Record the request and its reply, then reply; whatever fails in between, the client
+        still gets an answer (the request is recorded as its first bytes if it is not a
+        small, sane JSON object)."""
         try:
-            request = json.loads(payload) if payload.strip() else {}
-        except ValueError:
-            request = {"raw": payload[:200].decode("utf-8", "replace")}
-        self._record("/turret/commands", CommandLog(t_s=time.time() - self._t0_wall, verb=verb,
-                                                    request=request if isinstance(request, dict) else {"value": request},
-                                                    reply=reply))
-        query.reply(query.key_expr, json.dumps(reply, default=float).encode())
+            body = json.dumps(reply, default=float).encode()
+        except Exception as err:
+            reply = C.refuse(f"internal error: the reply could not be encoded: {type(err).__name__}: {err}")
+            body = json.dumps(reply).encode()
+        try:
+            try:
+                if len(payload) > C.MAX_PAYLOAD or C.nesting_depth(payload) > C.MAX_DEPTH:
+                    raise ValueError("not recorded as JSON")
+                request = json.loads(payload) if payload.strip() else {}
+            except (ValueError, RecursionError, TypeError):
+                request = {"raw": bytes(payload[:200]).decode("utf-8", "replace")}
+            self._record("/turret/commands", CommandLog(t_s=time.time() - self._t0_wall, verb=verb,
+                                                        request=request if isinstance(request, dict) else {"value": request},
+                                                        reply=reply))
+        except Exception:  # a recording problem must not cost the client its answer
+            pass
+        query.reply(query.key_expr, body)
 
     def request(self, cmd, timeout: float = 3.0) -> dict:
-        """Send a command to the loop and wait for its reply."""
+        """Send a command to the loop and wait for its reply (``config`` is answered here:
+        this process has the configuration the loop runs)."""
+        if type(cmd).__struct_config__.tag == "config":
+            return {"ok": True, "config": msgspec.to_builtins(self.cfg)}
         req_id = next(self._ids)
         slot = [threading.Event(), None]
         self._pending[req_id] = slot
         with self._send_lock:
             try:
-                self.conn.send(("cmd", req_id, cmd))
+                self.conn.send(("cmd", req_id, cmd, time.monotonic()))
             except (BrokenPipeError, OSError):
                 return C.refuse("the control loop is not running")
         if not slot[0].wait(timeout):

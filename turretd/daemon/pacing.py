@@ -1,0 +1,58 @@
+"""What paces the loop: the same cycle in real time or in lock-step; only the pacer differs.
+
+``next(daemon) -> (t, dt, lateness_ns)`` waits for the next cycle (on a deadline, or not at
+all in lock-step) and says its loop time, the measured interval and the wake-up lateness;
+``before_cycle(daemon, t)`` runs just before the cycle (lock-step: advance the simulator by
+one SYNC and wait for that tick's readings). ``stop_at_once``: on a stop request, end
+without the rest phase (lock-step: nothing moves between SYNCs anyway).
+"""
+
+from __future__ import annotations
+
+from .timing import DeadlineTimer
+
+
+class RealtimePacer:
+    """Absolute deadlines on a fixed grid (:class:`DeadlineTimer`), missed ones skipped and
+    reported to the daemon's overrun budget."""
+
+    stop_at_once = False
+
+    def __init__(self, period_s: float):
+        self.period_s = period_s
+        self.timer: DeadlineTimer | None = None
+        self._prev = 0
+
+    def next(self, daemon) -> tuple[float, float, int]:
+        if self.timer is None:
+            self.timer = DeadlineTimer(self.period_s)
+            self._prev = self.timer.t0_ns
+        wake = self.timer.wait()
+        dt = (wake.woke_ns - self._prev) / 1e9
+        self._prev = wake.woke_ns
+        t = wake.index * self.period_s
+        daemon.note_missed(wake.missed, dt, t)
+        return t, dt, wake.lateness_ns
+
+    def before_cycle(self, daemon, t: float) -> None:
+        pass
+
+
+class LockstepPacer:
+    """One physics period per SYNC: deterministic whatever the machine's load."""
+
+    stop_at_once = True
+
+    def __init__(self, period_s: float, timeout_s: float):
+        self.period_s = period_s
+        self.timeout_s = timeout_s
+        self.k = 0
+
+    def next(self, daemon) -> tuple[float, float, int]:
+        return self.k * self.period_s, self.period_s, 0
+
+    def before_cycle(self, daemon, t: float) -> None:
+        if self.k > 0:
+            daemon.host.sync(self.k)
+        daemon._await_tick(self.k & 0xFF, self.timeout_s)
+        self.k += 1
