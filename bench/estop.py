@@ -37,34 +37,54 @@ def _ask(c, name: str, verb: str, payload: dict | None = None, timeout: float = 
     return c.request(verb, payload, timeout=timeout)
 
 
+def _flood_main(ep: str, name: str, n: int, stop, answered) -> None:
+    """In its own process (another session, as another console would be): keep ``n`` status
+    queries in flight until ``stop`` is set; count the answers."""
+    c = _client(ep)
+    key = f"turret/{name}/cmd/status"
+
+    def one():
+        if not stop.is_set():
+            try:
+                c.session.get(key, reply, payload=b"{}", timeout=10.0)
+            except Exception:
+                pass
+
+    def reply(r):
+        if r.ok is not None:
+            with answered.get_lock():
+                answered.value += 1
+            one()
+
+    for _ in range(n):
+        one()
+    stop.wait()
+    time.sleep(0.2)
+    c.close()
+
+
 class _Flood:
-    """Keeps ``n`` status queries in flight from their own session."""
+    """Another process keeping ``n`` status queries in flight."""
 
     def __init__(self, ep: str, name: str, n: int):
-        self.c = _client(ep)
-        self.s = self.c.session
-        self.key = f"turret/{name}/cmd/status"
-        self.n = n
-        self.answered = 0
-        self.stop = threading.Event()
+        import multiprocessing as mp
+        ctx = mp.get_context("spawn")
+        self.stop = ctx.Event()
+        self.answered_v = ctx.Value("q", 0)
+        self.proc = ctx.Process(target=_flood_main, args=(ep, name, n, self.stop, self.answered_v), daemon=True)
 
-    def _one(self) -> None:
-        if not self.stop.is_set():
-            self.s.get(self.key, self._reply, payload=b"{}", timeout=10.0)
-
-    def _reply(self, reply) -> None:
-        if reply.ok is not None:
-            self.answered += 1
-            self._one()
+    @property
+    def answered(self) -> int:
+        return self.answered_v.value
 
     def start(self) -> None:
-        for _ in range(self.n):
-            self._one()
+        self.proc.start()
 
     def close(self) -> None:
         self.stop.set()
-        time.sleep(0.2)
-        self.c.close()
+        self.proc.join(10)
+        if self.proc.is_alive():
+            self.proc.kill()
 
 
 def run(repeats: int = 10, flood: int = 2000) -> dict:
@@ -110,7 +130,7 @@ def run(repeats: int = 10, flood: int = 2000) -> dict:
                 if case == "flood":
                     fl = _Flood(ep, name, flood)
                     fl.start()
-                    time.sleep(1.0)
+                    time.sleep(3.0)   # the flood process up and its queries in flight
                 for _ in range(repeats):
                     assert _ask(op, name, "clear_faults")["ok"]
                     for ax in ("az", "el"):
