@@ -23,6 +23,7 @@ class LinkHealth:
     crc_errors: int = 0
     length_errors: int = 0
     counter_gaps: int = 0   # frames missing between two received ones
+    gap_events: int = 0     # gaps, however many frames each: a burst lost in one stall is one
     repeats: int = 0        # frames received twice (same counter)
     late: int = 0           # frames older than one already received (out of order): dropped
     implausible: int = 0    # well-formed readings the loop rejected: a jump the axis cannot make
@@ -34,7 +35,8 @@ class LinkHealth:
     def as_dict(self) -> dict:
         return {"frames": self.frames, "crc_errors": self.crc_errors,
                 "length_errors": self.length_errors, "counter_gaps": self.counter_gaps,
-                "repeats": self.repeats, "late": self.late, "implausible": self.implausible}
+                "gap_events": self.gap_events, "repeats": self.repeats, "late": self.late,
+                "implausible": self.implausible}
 
 
 class _Receiver:
@@ -64,8 +66,9 @@ class _Receiver:
             elif gap >= 0x80:  # behind the newest one: a late frame, never newer data
                 self.health.late += 1
                 return None, 0
-            else:
+            elif gap:
                 self.health.counter_gaps += gap
+                self.health.gap_events += 1
         self._last_counter = counter
         self.health.frames += 1
         return values, counter

@@ -238,10 +238,9 @@ class SimulatedTurret:
                               for k in range(len(self.names))]
             self._readings_tick = tick
         out = inj.outgoing
-        for k, (enc_frame, gyro_frame) in enumerate(self._readings):
-            send_enc, send_gyro = self._senders[k]
-            out(k, "encoder", send_enc, self._enc[k].frame_id, enc_frame)
-            out(k, "gyro", send_gyro, self._gyro[k].frame_id, gyro_frame)
+        # Driver feedback of this tick goes out before its sensor frames (heartbeats after): a host
+        # that has a tick's encoder frame has had that tick's feedback too (in lock-step the
+        # daemon waits for the sensor frames, so what it sees of the feedback is deterministic).
         if tick % self._fb_every == 0:
             for k in range(len(self.names)):
                 d = self.stats.drivers[k]
@@ -251,6 +250,10 @@ class SimulatedTurret:
                 out(k, "driver", send, fb.frame_id,
                     fb.pack((_clamp(cur, 32.7), _clamp(volt, 655), _clamp(temp, 127), faults),
                             (tick // self._fb_every) & 0xFF))
+        for k, (enc_frame, gyro_frame) in enumerate(self._readings):
+            send_enc, send_gyro = self._senders[k]
+            out(k, "encoder", send_enc, self._enc[k].frame_id, enc_frame)
+            out(k, "gyro", send_gyro, self._gyro[k].frame_id, gyro_frame)
         if tick % self._hb_every == 0:
             for k in range(len(self.names)):
                 for device, codec in zip(("driver", "encoder", "gyro"), self._hb[k]):

@@ -75,13 +75,16 @@ def requests(draw, sane_only=False):
     return verb, json.dumps(body).encode()   # nan and inf become NaN/Infinity: not JSON, refused
 
 
-def _send(cs, verb, payload):
+def _send(cs, verb, payload, snap: list):
+    """Apply one request at the next cycle boundary; ``snap`` gets the daemon's state just
+    before it (after that cycle), so that a refusal can be checked to change nothing."""
     try:
         cmd = C.parse(verb, payload)
     except ValueError as err:
         assert isinstance(err, C.CommandError) and str(err) and err.field
+        snap.append(_snapshot(cs))
         return C.refuse(str(err), err.field), None
-    return cs.step(command=cmd), cmd
+    return cs.step(command=cmd, before_command=lambda: snap.append(_snapshot(cs))), cmd
 
 
 def _snapshot(cs):
@@ -124,8 +127,9 @@ def _run(schedule):
         reply = None
         if queue and queue[0][0] == k:
             _, (verb, payload) = queue.pop(0)
-            before = _snapshot(cs)
-            reply, cmd = _send(cs, verb, payload)
+            snap = []
+            reply, cmd = _send(cs, verb, payload, snap)
+            before = snap[0]
             assert isinstance(reply, dict) and isinstance(reply["ok"], bool) and (reply["ok"] or reply["reason"])
             event(f"{verb} {'accepted' if reply['ok'] else 'refused'}")
             if not reply["ok"]:
@@ -183,7 +187,7 @@ def test_gains_are_refused_or_leave_an_enabled_axis_holding_still(axis, gains):
     d = cs.daemon
     j = next(i for i, a in enumerate(d.axes) if a.name == axis)
     before = d._gains(d.axes[j])
-    reply, _ = _send(cs, "gains", json.dumps({"axis": axis, **gains}).encode())
+    reply, _ = _send(cs, "gains", json.dumps({"axis": axis, **gains}).encode(), [])
     event(f"gains {'accepted' if reply['ok'] else 'refused'}")
     if not reply["ok"]:
         assert reply["field"] in gains or reply["field"] == "$", reply

@@ -155,7 +155,8 @@ def test_a_fault_injected_while_the_axis_moves_is_detected_and_stops_the_axis(tm
             assert az["fault"]["t_s"] > t_moving                     # after the daemon saw it moving
             assert st["axes"]["el"]["fault"] is None                 # only the axis whose gyro fell silent
             faults = c.request("faults")["faults"]
-            assert [(f["axis"], f["stop_category"]) for f in faults] == [("az", 1)], faults
+            assert (faults[0]["axis"], faults[0]["stop_category"]) == ("az", 1), faults   # SS1 on the encoder
+            assert {f["axis"] for f in faults} == {"az"}, faults
             p0 = st["axes"]["az"]["position_rad"]
             time.sleep(0.3)
             assert c.request("status")["axes"]["az"]["position_rad"] == pytest.approx(p0, abs=0.02)  # at rest

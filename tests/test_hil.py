@@ -14,7 +14,7 @@ from drivers.protocol import MODE_CURRENT, MODE_OFF, catalogue
 from drivers.transports.can_bus import CanTransport
 from plantsim.devices import SimulatedTurret
 from turretd.config.schema import (BusConfig, HilConfig, LoopConfig, MoveConfig, ProfileConfig,
-                                   SimConfig)
+                                   RecordingConfig, SimConfig, ZenohConfig)
 from turretd.daemon.loop import Daemon
 from turretd.daemon.runner import run_daemon
 from turretd.metrics import step_metrics
@@ -29,7 +29,8 @@ def _cfg(turret, duration=2.0, **loop):
     return HilConfig(turret=turret, bus=BusConfig(interface="virtual", channel="x"),
                      loop=LoopConfig(lockstep=True, **loop),
                      sim=SimConfig(bus=BusConfig(interface="virtual", channel="x"), hub=None),
-                     profile=ProfileConfig(duration_s=duration, moves=moves))
+                     profile=ProfileConfig(duration_s=duration, moves=moves),
+                     zenoh=ZenohConfig(enabled=False), recording=RecordingConfig(enabled=False))
 
 
 def _hil(cfg, lockstep=True):

@@ -318,3 +318,108 @@ def test_the_demo_verdict_fails_on_a_fault_or_an_unsettled_axis():
            "axes": {"az": {"settled": False, "fault": "x"}, "el": {}}}
     v = verdict(bad)
     assert v[0].startswith("az: fault link_errors") and "did not settle" in v[1] and "no step" in v[2]
+
+
+# -- found in review: start-up faults, counter spoofing, stalls, shutdown, disable --------
+def test_a_fault_during_start_up_never_lets_an_unarmed_axis_be_enabled():
+    from turretd.daemon.loop import Daemon
+    from drivers.transports.memory import memory_pair
+    from plantsim.devices import SimulatedTurret
+    base = _config(default_base(), None)
+    sim_end, host_end = memory_pair()
+    t = [0.0]
+    sim = SimulatedTurret(base.turret, base.sim, sim_end, lockstep=True, clock=lambda: t[0])
+    sim_end.start(sim.on_frame)
+    d = Daemon(base, host_end, clock=lambda: t[0])
+    d.start()
+    sim.tick(0, 0.0)
+    host_end.pump(0.0)
+    d.cycle(0.0, 1e-3, 0.0, 0)            # the loop's first look: nothing armed yet
+    assert d.handle(C.Estop())["ok"]      # an e-stop while starting
+    assert all(a.lifecycle.state == ESTOP and not a.armed for a in d.axes)
+    r = d.handle(C.ClearFaults())
+    assert not r["ok"] and "not armed" in r["reason"]
+    for k in range(1, 200):               # the streams arm; the axes stay in estop until cleared
+        t[0] = k * 1e-3
+        sim.tick(k, t[0])
+        host_end.pump(t[0])
+        d.cycle(t[0], 1e-3, t[0], 0)
+        sim_end.pump(t[0])
+    assert d.armed and all(a.lifecycle.state == ESTOP for a in d.axes)
+    assert d.handle(C.ClearFaults())["ok"] and all(a.lifecycle.state == IDLE for a in d.axes)
+
+
+def test_a_frame_claiming_a_later_counter_gets_no_larger_allowance():
+    cs = _cs()
+    _moving(cs, 0.3)
+    az = cs.daemon.by_name["az"]
+    enc = catalogue().for_axis("ENC_POS", 0)
+    latest = az.devices.encoder.latest
+    spoof = enc.pack((math.remainder(latest[0] + 0.2, 2 * math.pi), 0), (latest[2] + 100) & 0xFF)
+    cs._sim_end.send(enc.frame_id, spoof)
+    before = az.position
+    cs._host_end.pump(cs.t + 1e-4)
+    cs.daemon.cycle(cs.t, 1e-3, cs.t, 0)
+    assert abs(az.position - before) < 0.01 and az.devices.encoder.health.implausible == 1
+
+
+def test_after_a_long_stall_the_encoder_is_resynchronised_on_the_right_turn():
+    cs = _cs()
+    d = cs.daemon
+    d.enable_all()
+    assert d.handle(C.Rate(axis="az", rate_rad_s=1.5))["ok"]
+    cs.run(1.5)
+    for _ in range(1000):                 # the daemon stalls 1 s; the axis moves on, then coasts
+        cs.step(cycle=False)
+    cs.step(missed=1000)
+    cs.run(0.3)
+    az = d.by_name["az"]
+    true = cs.sim.plant.axes[0].position_rad
+    assert abs(az.position - true) < 0.01, (az.position, true)
+    assert az.enc_guard.resyncs >= 1 or az.enc_guard.rejected == 0
+
+
+def test_shutdown_brings_a_moving_axis_to_rest_before_the_output_goes_off():
+    cs = _cs()
+    _moving(cs, 0.5)
+    d = cs.daemon
+    assert d.handle(C.Step(axis="el", amplitude_rad=0.3, duration_s=2.0))["ok"]
+    cs.run(0.05)
+    d._begin_rest()
+    for _ in range(3000):
+        cs.step()
+        if d._at_rest():
+            break
+    assert d._at_rest()
+    assert all(abs(a.rate_rad_s) < 0.05 for a in cs.sim.plant.axes)   # at rest, not merely its reference
+
+
+def test_a_disable_cuts_a_controlled_stop_at_once():
+    cs = _cs()
+    _moving(cs)
+    d, az = cs.daemon, cs.daemon.by_name["az"]
+    d._latch(az, "following_error", "test")
+    assert az.lifecycle.state == STOPPING
+    assert d.handle(C.Disable(axis="az"))["ok"]
+    assert az.lifecycle.state == FAULT and d.stops[0]["outcome"] == "cut by disable"
+    cs.step()
+    cs.step()
+    assert not cs.sim.driver_output_on(0)
+
+
+def test_a_second_estop_cuts_a_category_1_estop_ramp():
+    cs = _cs(estop_category=1)
+    _moving(cs)
+    d = cs.daemon
+    assert d.handle(C.Estop())["ok"] and d.by_name["az"].lifecycle.state == STOPPING
+    assert d.handle(C.Estop())["ok"] and d.by_name["az"].lifecycle.state == ESTOP
+
+
+def test_a_fault_that_cuts_a_ramp_is_recorded_and_must_be_gone_before_clearing():
+    cs = _cs()
+    _moving(cs)
+    d, az = cs.daemon, cs.daemon.by_name["az"]
+    d._latch(az, "following_error", "test")
+    d._latch(az, "overcurrent", "a cut")
+    assert az.lifecycle.state == FAULT and [f["code"] for f in d.faults] == ["following_error", "overcurrent"]
+    assert [f.code for f in az.lifecycle.more] == ["overcurrent"]

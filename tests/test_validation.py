@@ -224,8 +224,8 @@ def test_the_edges_of_the_ranges_are_accepted(cs):
     assert cs.step(command=C.Stop())["ok"]
     assert cs.step(command=C.Move(axis="el", position_rad=1.5))["ok"]
     assert cs.step(command=C.Move(axis="el", position_rad=-0.35))["ok"]
-    r = _send(cs, "step", {"axis": "az", "amplitude_rad": -2 * math.pi, "duration_s": 600, "settling_band": 0.999})
-    assert r["ok"], r
+    r = _send(cs, "step", {"axis": "az", "amplitude_rad": -1.0, "duration_s": 600, "settling_band": 0.999})
+    assert r["ok"], r   # a step of at most 1 rad (V.STEP_MAX_RAD)
 
 
 def test_the_probe_of_issue_14_leaves_az_where_it_was(cs):
@@ -330,6 +330,7 @@ def _service(request):
     from turretd.telemetry.service import TelemetryService
     svc = object.__new__(TelemetryService)
     svc.recorder, svc._t0_wall, svc._lock, svc._collectors = None, 0.0, threading.Lock(), []
+    svc._steps = threading.BoundedSemaphore(2)
     svc.request = request
     return svc
 

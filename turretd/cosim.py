@@ -37,7 +37,7 @@ class CoSim:
     def clock(self) -> float:
         return self.t
 
-    def step(self, cycle: bool = True, missed: int = 0, command=None):
+    def step(self, cycle: bool = True, missed: int = 0, command=None, before_command=None):
         """One device tick, then the daemon's cycle (unless ``cycle`` is False: a dead or
         frozen daemon), after ``missed`` cycles it did not run; then ``command``, applied at
         the cycle boundary as the loop applies its API's. Returns the command's reply."""
@@ -51,6 +51,8 @@ class CoSim:
             self.daemon.note_missed(missed, dt, t)
             self.daemon.cycle(t, dt, t, int(missed * self.period * 1e9))
             self.daemon._after_cycle(t)
+            if before_command is not None:   # a look at the daemon between its cycle and the command
+                before_command()
             if command is not None:
                 reply = self.daemon.handle(command)
         self._sim_end.pump(t)

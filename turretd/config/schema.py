@@ -336,9 +336,17 @@ class LoopConfig(_Base, kw_only=True):
                                                  "overspeed level in the ticks between them, plus "
                                                  "this, is rejected and counted (implausible) [rad]") = 1e-3
     gyro_jump_margin_rad_s: _f(gt=0, hi=100, desc="a gyro reading further from the last accepted "
-                                                 "one than 10 x the acceleration limit allows in "
-                                                 "the ticks between them, plus this, is rejected "
-                                                 "and counted (implausible) [rad/s]") = 0.1
+                                                 "one than gyro_jump_accel_ratio x the acceleration "
+                                                 "limit allows in the ticks between them, plus this, "
+                                                 "is rejected and counted (implausible) [rad/s]") = 0.1
+    gyro_jump_accel_ratio: _f(gt=0, hi=1000, desc="the angular acceleration a gyro reading may "
+                                                 "imply, as a multiple of limits.accel_max_rad_s2 "
+                                                 "(the drive can accelerate harder than it is "
+                                                 "commanded to; the deck moves too)") = 10.0
+    resync_frames: Annotated[int, Meta(ge=2, le=10_000, description=(
+        "rejected readings in a row that agree with each other re-seed a sensor's plausibility "
+        "check (after a stall the axis may have moved beyond any allowance); the turn count of a "
+        "continuous axis is then the one nearest the gyro's prediction"))] = 20
     estop_category: Literal[0, 1] = 0   # IEC 60204-1 stop category of the e-stop (docs/faults.md)
     ss1_time_limit_s: _f(gt=0, hi=30, desc="a controlled stop (SS1) not at standstill after this "
                                           "long is cut: output off at once [s]") = 1.0
@@ -347,6 +355,11 @@ class LoopConfig(_Base, kw_only=True):
     ss1_tolerance_ratio: _f(0, hi=1, desc="… plus this fraction of the rate at the fault") = 0.15
     ss1_patience_cycles: Annotated[int, Meta(ge=1, le=1000, description=(
         "SS1 ramp monitor: outside the envelope this many cycles in a row cuts the output"))] = 20
+    ss1_sensor_quiet_max_s: _f(gt=0, hi=1, desc="a controlled stop runs only on a sensor heard "
+                                               "within this long (in cycles the loop ran), and is "
+                                               "cut when its sensor falls silent this long [s]. On "
+                                               "this VM a stream goes up to ~60 cycles silent in a "
+                                               "10-minute soak; a PREEMPT_RT turret can use 5 ms") = 0.08
     ss1_standstill_rad_s: _f(gt=0, hi=1, desc="SS1: the ramp is over (output off, brake on) once "
                                              "the trusted rate is below this [rad/s]") = 0.02
     lockstep_timeout_s: _f(gt=0, hi=60, desc="lock-step: wait this long for a tick's readings [s]") = 2.0

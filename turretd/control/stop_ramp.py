@@ -9,8 +9,9 @@ output goes off and the brake on. The ideal stopping distance is ``v0²/(2·a)``
 The ramp is monitored every cycle (the "-r" of SS1-r): the measured rate must stay inside
 an envelope around the plan, ``|r(t)| + tolerance_rad_s + tolerance_ratio·|v0|``; outside it
 for ``patience`` cycles in a row, or past ``time_limit_s``, the stop is cut short: the caller
-switches the output off at once (category 0). Done when the ramp has reached zero and
-the measured rate is below ``standstill_rad_s``.
+switches the output off at once (category 0). Done when the ramp has reached zero and the
+rate relative to the structure (``still_rate``: the encoder's, where it is trusted; else the
+monitored rate) has been below ``standstill_rad_s`` for ``still_cycles`` cycles in a row.
 
 Pure: ``update(rate, dt) -> (rate_reference, verdict)`` with the state inside; verdict is
 None while the ramp goes on, ``"done"`` at standstill, or the reason the stop was cut.
@@ -25,10 +26,11 @@ DONE = "done"
 
 class StopRamp:
     __slots__ = ("v0", "decel", "tolerance_rad_s", "tolerance_ratio", "time_limit_s", "standstill_rad_s",
-                 "patience", "t", "outside", "reference")
+                 "patience", "still_cycles", "t", "outside", "still", "reference")
 
     def __init__(self, v0: float, decel: float, time_limit_s: float, tolerance_rad_s: float = 0.1,
-                 tolerance_ratio: float = 0.1, standstill_rad_s: float = 0.02, patience: int = 20):
+                 tolerance_ratio: float = 0.1, standstill_rad_s: float = 0.02, patience: int = 20,
+                 still_cycles: int = 5):
         if not (decel > 0 and math.isfinite(decel)):
             raise ValueError(f"deceleration must be > 0 and finite, got {decel}")
         if not (time_limit_s > 0):
@@ -40,8 +42,10 @@ class StopRamp:
         self.tolerance_ratio = tolerance_ratio
         self.standstill_rad_s = standstill_rad_s
         self.patience = patience
+        self.still_cycles = still_cycles
         self.t = 0.0
         self.outside = 0
+        self.still = 0
         self.reference = self.v0
 
     @property
@@ -52,7 +56,7 @@ class StopRamp:
     def ideal_distance_rad(self) -> float:
         return self.v0 * self.v0 / (2.0 * self.decel)
 
-    def update(self, rate: float, dt: float) -> tuple[float, str | None]:
+    def update(self, rate: float, dt: float, still_rate: float | None = None) -> tuple[float, str | None]:
         self.t += dt
         left = abs(self.v0) - self.decel * self.t
         ref = math.copysign(left, self.v0) if left > 0.0 else 0.0
@@ -67,7 +71,9 @@ class StopRamp:
                              f"{abs(ref):.3f} ± {envelope - abs(ref):.3f} rad/s for {self.outside} cycles")
         else:
             self.outside = 0
-        if ref == 0.0 and abs(rate) < self.standstill_rad_s:
+        still = rate if still_rate is None else still_rate
+        self.still = self.still + 1 if (ref == 0.0 and abs(still) < self.standstill_rad_s) else 0
+        if self.still >= self.still_cycles:
             return 0.0, DONE
         if self.t >= self.time_limit_s:
             return 0.0, f"no standstill within the SS1 time limit {self.time_limit_s:g} s (rate {rate:.3f} rad/s)"

@@ -20,9 +20,11 @@ ERROR_KINDS = ("crc_errors", "length_errors", "counter_gaps", "late", "implausib
 
 
 def error_total(health) -> int:
-    """Every error a stream's counters hold (what its link-error bucket is fed)."""
-    return (health.crc_errors + health.length_errors + health.counter_gaps + health.late
-            + getattr(health, "implausible", 0))
+    """Every error a stream's counters hold (what its link-error bucket is fed): a gap in the
+    counters counts once, however many frames it lost (a stall that loses 37 frames at once
+    is one event, and a silence is the staleness check's to judge)."""
+    return (health.crc_errors + health.length_errors + getattr(health, "gap_events", health.counter_gaps)
+            + health.late + getattr(health, "implausible", 0))
 
 
 class StreamArming:
@@ -44,13 +46,14 @@ class StreamArming:
     def observe(self, health) -> bool:
         """One look per cycle; True once armed."""
         snap = {k: getattr(health, k, 0) for k in ERROR_KINDS}
+        frames = health.frames - getattr(health, "repeats", 0)   # a repeated frame is no new one
         if self.before is None:
-            self.before = {"frames": health.frames, **snap}
-            self._frames, self._errors = health.frames, snap
+            self.before = {"frames": frames, **snap}
+            self._frames, self._errors = frames, snap
             return False
-        new_frames = health.frames - self._frames
+        new_frames = frames - self._frames
         bad = {k: snap[k] - self._errors[k] for k in ERROR_KINDS if snap[k] != self._errors[k]}
-        self._frames, self._errors = health.frames, snap
+        self._frames, self._errors = frames, snap
         self.frames += new_frames
         if bad:
             for k, v in bad.items():

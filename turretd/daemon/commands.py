@@ -117,7 +117,9 @@ class Faults(_Cmd, tag="faults"):
 
 
 class Estop(_Cmd, tag="estop"):
-    """Emergency stop of every axis: output off and brakes on now (category 0)."""
+    """Emergency stop of every axis: output off and brakes on at the next cycle (stop category
+    0, the default), or after a monitored ramp to standstill (``loop.estop_category = 1``; a
+    second e-stop during that ramp cuts at once)."""
     axis: str | None = None  # ignored: an emergency stop stops the whole turret
 
 

@@ -30,7 +30,8 @@ class FaultSpec:
 _SPECS = [
     FaultSpec("estop", TURRET,
               "the `estop` command (any client allowed to command): acted on at the next cycle "
-              "boundary; a category-0 stop (power off, brake on), not a ramp: use `stop` for that",
+              "boundary, whatever else waits; category 0 (power off, brake on) by default, or a "
+              "monitored ramp first with loop.estop_category = 1 (a second estop then cuts at once)",
               "clear_faults; nothing else is checked: the operator decides", stop=0, stop_note='loop.estop_category: 0 (default) or 1 (an SS1 ramp on the gyro, then estop)'),
     FaultSpec("no_readings", AXIS, "an enabled cycle with no encoder or gyro reading ever received",
               "both sensors heard within stale_after_s", stop=0, stop_note='nothing sensed'),
@@ -43,8 +44,9 @@ _SPECS = [
               "no driver feedback frame for loop.feedback_stale_after_s worth of cycles (default "
               "200 ms: 20 frames at 100 Hz)", "a feedback frame newer than feedback_stale_after_s", stop=0, stop_note="the driver's state is unknown"),
     FaultSpec("link_errors", AXIS,
-              "CRC, length, counter-gap and late (out-of-order) frames of the axis's encoder, gyro or "
-              "feedback stream "
+              "CRC, length, counter-gap (a gap counts once, however many frames it lost: a "
+              "silence is staleness's to judge), late (out-of-order) frames and implausible "
+              "readings of the axis's encoder, gyro or feedback stream "
               "beyond loop.link_errors_max within about loop.link_errors_window_s (a leaky bucket "
               "per stream; single errors are counted, not faults)",
               "the stream's error level back under half of link_errors_max", stop=1, stop_note='encoder or gyro stream: ramp on the other sensor; driver feedback stream: category 0'),
@@ -95,6 +97,11 @@ _SPECS = [
               "missed cycles beyond loop.overrun_max_cycles in a leaky bucket draining over "
               "loop.overrun_window_s: by default a single 200 ms stall, or more than half the "
               "cycles lost for a while (this VM's bursts of lost cycles are not faults)", "always", stop=0, stop_note='the loop itself is not keeping time'),
+    FaultSpec("command_link_lost", TURRET,
+              "the pipe from the telemetry process (every operator's commands, the e-stop among "
+              "them) closed or broke: nobody can command the turret any more", "the link is back "
+              "(a restart of the daemon)", stop=1,
+              stop_note="every enabled axis ramps to rest on its gyro: a jog must not run on unheard"),
     FaultSpec("control_error", AXIS,
               "an exception, or a value that is not finite or does not fit the command frame, in "
               "the axis's update (controller, reference, guards): the cycle still sends safe "

@@ -44,37 +44,82 @@ class LeakyBucket:
         return self.level <= self.capacity / 2
 
 
+ACCEPTED, REPEATED, REJECTED = 1, 0, -1
+
+
 class ReadingGuard:
     """Plausibility of one sensor's successive readings, before any unwrapping.
 
-    A reading ``n`` device ticks (by the frames' counters) after the last accepted one may
-    differ from it by at most ``per_tick·n + margin`` (``circular``: the difference taken
-    modulo 2π, for a one-turn encoder). Anything further is rejected and counted, and the
-    last accepted value stays: one frame, however well formed, cannot move where the axis
-    is by more than the axis can move, and cannot change an azimuth's turn count.
+    A reading ``n`` device ticks after the last accepted one may differ from it by at most
+    ``per_tick·n + margin`` (``circular``: the difference taken modulo 2π, for a one-turn
+    encoder, and never more than π/2). ``n`` is the frames' counter difference, but never
+    more than the loop's own clock allows since the last accepted reading (+2 ticks): a
+    frame cannot buy itself a larger allowance by claiming a later counter. Anything
+    further is rejected and counted, and the last accepted value stays: one frame, however
+    well formed, cannot move where the axis is by more than the axis can move, and cannot
+    change an azimuth's turn count. A frame with the last accepted counter is a repeat: not
+    a new reading.
+
+    After a stall the axis may have moved beyond any allowance. When ``resync_frames``
+    rejected readings in a row agree with each other (each within the allowance of the one
+    before), the stream is consistent but displaced: :attr:`resync_due` says so, and the
+    caller re-seeds the guard (:meth:`seed`) by the documented procedure (the loop picks the
+    turn nearest the position the gyro predicts, and says so in an event).
     """
 
-    __slots__ = ("per_tick", "margin", "circular", "last", "counter", "rejected")
+    __slots__ = ("per_tick", "margin", "circular", "tick_s", "cap", "resync_frames", "last", "counter",
+                 "t", "rejected", "resyncs", "_cand", "_cand_counter", "_cand_run")
 
-    def __init__(self, per_tick: float, margin: float, circular: bool = False):
+    def __init__(self, per_tick: float, margin: float, circular: bool = False, tick_s: float = 1e-3,
+                 resync_frames: int = 20):
         self.per_tick, self.margin, self.circular = per_tick, margin, circular
+        self.tick_s = tick_s
+        self.cap = 0.5 * math.pi if circular else math.inf
+        self.resync_frames = resync_frames
         self.last = 0.0
         self.counter = 0
+        self.t = 0.0
         self.rejected = 0
+        self.resyncs = 0
+        self._cand = None
+        self._cand_counter = 0
+        self._cand_run = 0
 
-    def seed(self, value: float, counter: int) -> None:
-        self.last, self.counter = value, counter
+    def seed(self, value: float, counter: int, t: float) -> None:
+        self.last, self.counter, self.t = value, counter, t
+        self._cand, self._cand_run = None, 0
 
-    def check(self, value: float, counter: int) -> bool:
+    def _diff(self, a: float, b: float) -> float:
+        d = a - b
+        return math.remainder(d, TWO_PI) if self.circular else d
+
+    def check(self, value: float, counter: int, t: float) -> int:
+        """ACCEPTED, REPEATED or REJECTED; ``t``: the loop's time now [s]."""
         n = (counter - self.counter) & 0xFF
-        d = value - self.last
-        if self.circular:
-            d = math.remainder(d, TWO_PI)
-        if not (abs(d) <= self.per_tick * n + self.margin):   # also refuses NaN
-            self.rejected += 1
-            return False
-        self.last, self.counter = value, counter
-        return True
+        if n == 0:
+            return REPEATED
+        n_clock = int((t - self.t) / self.tick_s) + 2
+        if n_clock < n:
+            n = n_clock
+        allowance = self.per_tick * n + self.margin
+        if allowance > self.cap:
+            allowance = self.cap
+        if abs(self._diff(value, self.last)) <= allowance:   # also refuses NaN
+            self.last, self.counter, self.t = value, counter, t
+            self._cand, self._cand_run = None, 0
+            return ACCEPTED
+        self.rejected += 1
+        if self._cand is not None and abs(self._diff(value, self._cand)) <= (
+                self.per_tick * max(1, (counter - self._cand_counter) & 0xFF) + self.margin):
+            self._cand_run += 1
+        else:
+            self._cand_run = 1
+        self._cand, self._cand_counter = value, counter
+        return REJECTED
+
+    @property
+    def resync_due(self) -> bool:
+        return self._cand_run >= self.resync_frames
 
 
 def unwrap(previous: float, raw: float) -> float:

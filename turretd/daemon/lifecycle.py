@@ -13,9 +13,9 @@ fault     driver output off, brake engaged; the fault  clear-faults (only once t
           is latched with code, reason and time        disable, status
 estop     as fault, for every axis at once: entered    clear-faults (the operator's explicit
           by the estop command                         reset), status
-stopping  a controlled stop (IEC 60204-1 category 1,   estop (cuts the output at once), status;
-          SS1): the fault is latched, the driver still  nothing else until the axis is at rest
-          drives, decelerating the axis to standstill
+stopping  a controlled stop (IEC 60204-1 category 1,   estop and disable (each cuts the output at
+          SS1): the fault is latched, the driver still  once), status; nothing else until the
+          drives, decelerating the axis to standstill   axis is at rest
           on the sensor still trusted; then output off
 ========  ===========================================  ==========================================
 
@@ -25,7 +25,9 @@ enabled → idle on disable (and at shutdown, after the axis is brought to rest)
 stays in the fault history); fault or estop → idle on clear-faults once the cause is gone.
 A category-1 fault (or a category-1 estop) of an enabled axis goes through ``stopping``
 first: enabled → stopping → fault (or estop) once the axis is at rest, or at once when the
-monitored ramp is not followed (:mod:`turretd.daemon.stopping`).
+monitored ramp is not followed (:mod:`turretd.control.stop_ramp`). An axis whose streams
+are not armed yet cannot be cleared back to idle (the daemon refuses: see its
+``_fault_cause``), so a fault during start-up never lets an unarmed axis be enabled.
 A fault is never cleared by itself. ``estop`` is allowed in every state. The faults and
 their causes are in :mod:`turretd.daemon.faults`.
 """
@@ -54,7 +56,7 @@ ALLOWED = {
     ENABLED: {"status", "config", "disable", "move", "rate", "stop", "step", "clear_faults", "estop"},
     FAULT: {"status", "config", "disable", "clear_faults", "estop"},
     ESTOP: {"status", "config", "clear_faults", "estop"},
-    STOPPING: {"status", "config", "estop"},
+    STOPPING: {"status", "config", "estop", "disable"},
 }
 
 
@@ -71,11 +73,12 @@ class Fault:
 class Lifecycle:
     """The state of one axis. Methods return None when done, or the reason for a refusal."""
 
-    __slots__ = ("state", "fault", "_after_stop")
+    __slots__ = ("state", "fault", "more", "_after_stop")
 
     def __init__(self):
         self.state = STARTING
         self.fault: Fault | None = None
+        self.more: list[Fault] = []   # faults that cut a controlled stop short (the first stays ``fault``)
         self._after_stop = FAULT
 
     @property
@@ -108,8 +111,11 @@ class Lifecycle:
         return None
 
     def disable(self) -> None:
+        """Enabled → idle; a controlled stop in progress is cut: output off at once."""
         if self.state == ENABLED:
             self.state = IDLE
+        elif self.state == STOPPING:
+            self.state = self._after_stop
 
     def latch(self, code: str, reason: str, t_s: float, category: int = 0) -> bool:
         """Latch a fault; True if new. Category 0: fault (estop for code "estop") at once.
@@ -127,7 +133,9 @@ class Lifecycle:
                     return True
             if category == 0:
                 self.state = self._after_stop
-                return code == "estop"
+                if code != "estop":
+                    self.more.append(Fault(code, reason, t_s))
+                return True
             return False
         if self.state == FAULT and code != "estop":
             return False
@@ -152,4 +160,5 @@ class Lifecycle:
             return f"cannot clear {self.fault.code}: {cause_present}"
         self.state = IDLE
         self.fault = None
+        self.more = []
         return None

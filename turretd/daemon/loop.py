@@ -1,18 +1,24 @@
 """The control loop of the daemon: per cycle read → update → write, on deadlines or in lock-step.
 
-* **read**: the latest encoder and gyro values of every axis, with their age (a one-turn
-  encoder of a continuous axis unwrapped). Then the watchdogs: no new reading for
-  ``loop.stale_after_s`` worth of cycles that the loop actually ran latches
-  ``stale_encoder``/``stale_gyro`` (a freeze of the whole machine is not counted), likewise
-  driver feedback; link errors, CAN error frames and bus-off; the driver's fault bits and its
-  current, voltage and temperature; gyro against encoder. Every fault switches the axis's
-  output off (:mod:`turretd.daemon.faults` lists them).
+* **read**: an axis not yet armed is armed (:mod:`turretd.daemon.arming`); otherwise the
+  latest encoder and gyro values, each checked for plausibility against the last accepted
+  one (:class:`~turretd.daemon.guards.ReadingGuard`), with their age (a one-turn encoder of a
+  continuous axis unwrapped). Then the watchdogs: no new reading for ``loop.stale_after_s``
+  worth of cycles that the loop actually ran latches ``stale_encoder``/``stale_gyro`` (a
+  freeze of the whole machine is not counted), likewise driver feedback; link errors, CAN
+  error frames and bus-off; the driver's fault bits and its current, voltage and
+  temperature; gyro against encoder. Every fault ends with the axis's output off, at once
+  (stop category 0) or after a monitored ramp (category 1, state ``stopping``):
+  :mod:`turretd.daemon.faults` lists them.
 * **update**: each enabled axis's reference generator (moves, jogs, stops under rate and
   acceleration limits), the motion checks (position limits, overspeed, following error),
-  and the controller.
+  and the controller; a stopping axis's ramp (:mod:`turretd.control.stop_ramp`). An
+  exception or a non-finite value latches ``control_error`` on that axis only.
 * **write**: one command frame per axis; host heartbeat at its rate; in lock-step the SYNC
-  that advances the simulator. Then, at the cycle boundary, at most one command from the
-  API is applied and answered, and the cycle's telemetry record goes into the ring.
+  that advances the simulator; an axis that is off gets ``MODE_OFF`` every cycle. Then the
+  cycle's telemetry record goes into the ring and, at the cycle boundary, every safety
+  command waiting (estop, disable, stop) and at most one other command are applied and
+  answered.
 
 Per cycle it also records wake-up lateness, the time of each stage (read, control, encode,
 send) and the axes' signals, in preallocated arrays. Nothing is logged from the cycle.
@@ -42,8 +48,8 @@ from turretd.control.stop_ramp import DONE, StopRamp
 
 from .arming import StreamArming, error_total
 from .faults import DRIVER_BITS, SPECS, TURRET_FAULTS, driver_fault_code
-from .guards import AxisGuard, LeakyBucket, ReadingGuard, stale_cycles, unwrap
-from .lifecycle import ENABLED, ESTOP, FAULT, STARTING, STATE_CODES, STOPPING, Lifecycle
+from .guards import ACCEPTED, REJECTED, AxisGuard, LeakyBucket, ReadingGuard, stale_cycles, unwrap
+from .lifecycle import ENABLED, ESTOP, FAULT, STATE_CODES, STOPPING, Lifecycle
 from .pacing import LockstepPacer, RealtimePacer
 from .profile import StepProfile
 from .stats import percentiles_us
@@ -53,7 +59,7 @@ HOST_STATE_STOPPING = 2
 REST_TIMEOUT_S = 3.0   # at shutdown: at most this long to bring the axes to rest
 MODE_CODES = {"hold": 0, "move": 1, "jog": 2, "step": 3}
 SLOW_CHECK_EVERY = 10   # link-error and bus checks run every this many cycles
-TRUSTED_QUIET_MAX = 5   # a sensor silent this many cycles is not trusted to run a controlled stop on
+REST_STILL_CYCLES = 20  # at shutdown: an axis is at rest once its encoder's rate stayed below standstill this long
 SILENT_IN_WINDOW = 10   # a sensor silent this many cycles within a rate-check window is the one lost
 ENC_RATE_TAU_S = 0.005  # time constant of the encoder's differentiated rate (a controlled stop's
                         # feedback when the gyro is lost)
@@ -91,6 +97,9 @@ class AxisRuntime:
     enc_prev: float = 0.0
     stop: StopRamp | None = None  # the controlled stop in progress (state stopping)
     stop_sensor: str = "gyro"     # the sensor it runs on
+    armed: bool = False           # its streams are judged (turretd.daemon.arming)
+    enc_pred: float = 0.0         # the gyro's angle since the last accepted encoder reading [rad]
+    still_cycles: int = 0         # cycles in a row with the encoder's rate below standstill
 
     @property
     def enabled(self) -> bool:
@@ -180,8 +189,10 @@ class Daemon:
                               for kind in ("encoder", "gyro", "driver feedback"))
             lim = axis_cfg.limits
             dev_p = self.turret.period_s
-            rt.enc_guard = ReadingGuard(rt.guard.overspeed * dev_p, lp.encoder_jump_margin_rad, lim.continuous)
-            rt.gyro_guard = ReadingGuard(10.0 * lim.accel_max_rad_s2 * dev_p, lp.gyro_jump_margin_rad_s)
+            rt.enc_guard = ReadingGuard(rt.guard.overspeed * dev_p, lp.encoder_jump_margin_rad, lim.continuous,
+                                        dev_p, lp.resync_frames)
+            rt.gyro_guard = ReadingGuard(lp.gyro_jump_accel_ratio * lim.accel_max_rad_s2 * dev_p,
+                                         lp.gyro_jump_margin_rad_s, False, dev_p, lp.resync_frames)
             self.axes.append(rt)
         self.by_name = {a.name: a for a in self.axes}
         self.profile = StepProfile(cfg.profile, [a.name for a in self.axes])
@@ -213,6 +224,10 @@ class Daemon:
         self.startup_error: str | None = None   # set when a stream was not armed in time
         self.profile_t0: float | None = None    # loop time the profile started at (once armed)
         self.stops: list[dict] = []             # every controlled stop: start, outcome, positions
+        self._can_based = False                 # the CAN error-frame bucket has its baseline
+        self._trusted_quiet_max = stale_cycles(cfg.loop.ss1_sensor_quiet_max_s, cfg.loop)
+        self._link_lost = False                 # command_link_lost latched
+        self.on_armed = None                    # called once, from the loop, when every stream is armed
 
     # -- start-up ------------------------------------------------------------------------
     def start(self) -> None:
@@ -249,21 +264,26 @@ class Daemon:
         d = ax.devices
         done = [s.observe(link.health) for s, link in zip(ax.arming, (d.encoder, d.gyro, d.feedback))]
         if all(done) and d.encoder.latest is not None and d.gyro.latest is not None and d.feedback.latest:
-            self._armed(ax)
-        elif t >= self.cfg.loop.startup_timeout_s and self.startup_error is None:
-            lost = "; ".join(s.describe() for s in ax.arming if not s.armed)
-            self.startup_error = (f"start-up failed: {ax.name} not armed within loop.startup_timeout_s = "
+            self._armed(ax, t)
+
+    def _check_startup(self, t: float) -> None:
+        """A stream not armed within the start-up timeout fails the start-up (every one named)."""
+        if self.startup_error is None and t >= self.cfg.loop.startup_timeout_s and not self.armed:
+            lost = "; ".join(s.describe() for ax in self.axes if not ax.armed for s in ax.arming if not s.armed)
+            names = ", ".join(ax.name for ax in self.axes if not ax.armed)
+            self.startup_error = (f"start-up failed: {names} not armed within loop.startup_timeout_s = "
                                   f"{self.cfg.loop.startup_timeout_s:g} s of the loop's first cycle: {lost}")
 
-    def _armed(self, ax: AxisRuntime) -> None:
+    def _armed(self, ax: AxisRuntime, t: float) -> None:
         """The axis's streams are judged from now on: watchdogs start from here."""
         d = ax.devices
         enc, gyro = d.encoder.latest, d.gyro.latest
+        ax.armed = True
         ax.position = ax.window_from = enc[0]
         ax.enc_prev = enc[0]
         ax.enc_counter, ax.gyro_counter = enc[2], gyro[2]
-        ax.enc_guard.seed(enc[0], enc[2])
-        ax.gyro_guard.seed(gyro[0], gyro[2])
+        ax.enc_guard.seed(enc[0], (enc[2] - 1) & 0xFF, t)   # the next cycle consumes this reading
+        ax.gyro_guard.seed(gyro[0], (gyro[2] - 1) & 0xFF, t)
         ax.gyro_angle, ax.window_ticks, ax.window_quiet = 0.0, 0, [0, 0]
         for bucket, link in zip(ax.buckets, (d.encoder, d.gyro, d.feedback)):
             bucket.feed_total(error_total(link.health), 0.0)   # what came before is not judged
@@ -271,9 +291,9 @@ class Daemon:
         j = 2 * ax.index
         self._seen[j] = self._seen[j + 1] = None   # the next cycle consumes the latest readings
         self._quiet[j] = self._quiet[j + 1] = 0
-        ax.fb_seen, ax.fb_quiet = d.feedback.latest[4], 0
+        ax.fb_seen, ax.fb_quiet = (d.feedback.latest[4] if d.feedback.latest else None), 0
         ax.generator.hold(ax.position)
-        ax.lifecycle.sensors_live()
+        ax.lifecycle.sensors_live()   # starting → idle (an axis latched in fault meanwhile stays there)
         before = ", ".join(f"{s.name} {s.before['frames']} frames/"
                            f"{sum(v for k, v in s.before.items() if k != 'frames')} errors" for s in ax.arming)
         self._event("state", ax.name, None, f"sensors armed: idle (before arming, not judged: {before})")
@@ -282,16 +302,16 @@ class Daemon:
         """Arm every axis that has readings at once, without the good-run wait: for tests and
         tools that feed frames by hand (the loop arms by itself otherwise)."""
         for ax in self.axes:
-            if ax.lifecycle.state == STARTING and ax.devices.encoder.latest and ax.devices.gyro.latest:
-                if ax.devices.feedback.latest is None:   # no driver heard yet: nothing to baseline
-                    ax.devices.feedback.latest = (0.0, 0.0, 0.0, 0, self.clock())
+            if not ax.armed and ax.devices.encoder.latest and ax.devices.gyro.latest:
                 for s, link in zip(ax.arming, (ax.devices.encoder, ax.devices.gyro, ax.devices.feedback)):
                     s.observe(link.health)
-                self._armed(ax)
+                self._armed(ax, self.t_now)
 
     @property
     def armed(self) -> bool:
-        return all(ax.lifecycle.state != STARTING for ax in self.axes)
+        """Every axis's streams armed (not: every axis out of ``starting``: a fault during
+        start-up does not arm anything)."""
+        return all(ax.armed for ax in self.axes)
 
     def _heartbeat(self, now: float, state: int) -> None:
         if now >= self._next_hb:
@@ -310,6 +330,9 @@ class Daemon:
         ``loop.estop_category``)."""
         if category is None:
             category = self.cfg.loop.estop_category if code == "estop" else SPECS[code].stop
+        if code == "estop" and any(a.lifecycle.state == STOPPING and a.lifecycle.fault.code == "estop"
+                                   for a in self.axes):
+            category = 0   # a second e-stop during a category-1 e-stop's ramp cuts at once
         if ax is None or code in TURRET_FAULTS:
             for a in self.axes:
                 self._latch_one(a, code, reason, lost, category)
@@ -319,10 +342,10 @@ class Daemon:
     def _latch_one(self, ax: AxisRuntime, code: str, reason: str, lost: str | None, category: int) -> None:
         t = self.t_now
         lc = ax.lifecycle
-        trusted = "encoder" if lost == "gyro" else "gyro"
+        trusted = ax.stop_sensor if lc.state == STOPPING else ("encoder" if lost == "gyro" else "gyro")
         if category == 1:
             j = 2 * ax.index + (1 if trusted == "gyro" else 0)
-            if (ax.controller.rate_loop is None or self._quiet[j] >= TRUSTED_QUIET_MAX
+            if (ax.controller.rate_loop is None or self._quiet[j] >= self._trusted_quiet_max
                     or (lc.state == STOPPING and lost == ax.stop_sensor)):
                 category = 0   # no rate loop, or the sensor the ramp would run on is failing too
         was = lc.state
@@ -340,8 +363,12 @@ class Daemon:
     def _begin_controlled_stop(self, ax: AxisRuntime, sensor: str, code: str) -> None:
         lp = self.cfg.loop
         v0 = ax.enc_rate if sensor == "encoder" else ax.gyro_guard.last
-        ax.stop = StopRamp(v0, ax.config.limits.accel_max_rad_s2, lp.ss1_time_limit_s, lp.ss1_tolerance_rad_s,
-                           lp.ss1_tolerance_ratio, lp.ss1_standstill_rad_s, lp.ss1_patience_cycles)
+        a = ax.config.limits.accel_max_rad_s2
+        # The time limit: the configured one, but never less than 1.5 x this stop's ideal time
+        # + 0.1 s (a stop from a high rate is not cut for taking as long as physics needs).
+        limit = max(lp.ss1_time_limit_s, 1.5 * abs(v0) / a + 0.1)
+        ax.stop = StopRamp(v0, a, limit, lp.ss1_tolerance_rad_s, lp.ss1_tolerance_ratio,
+                           lp.ss1_standstill_rad_s, lp.ss1_patience_cycles)
         ax.stop_sensor = sensor
         self.stops.append({"axis": ax.name, "code": code, "sensor": sensor, "t_start_s": self.t_now,
                            "rate_rad_s": v0, "position_rad": ax.position,
@@ -361,9 +388,17 @@ class Daemon:
                     else f"controlled stop cut short, output off: {outcome}")
 
     def _ramp(self, ax: AxisRuntime, rate: float, dt: float) -> float:
-        """One cycle of a controlled stop: the rate loop follows the monitored ramp."""
+        """One cycle of a controlled stop: the rate loop follows the monitored ramp on the
+        trusted sensor, which must stay fresh; standstill is judged on the encoder's rate
+        (relative to the structure) wherever the encoder is fresh."""
+        j = 2 * ax.index
+        quiet_enc, quiet_gyro = self._quiet[j], self._quiet[j + 1]
+        if (quiet_enc if ax.stop_sensor == "encoder" else quiet_gyro) >= self._trusted_quiet_max:
+            self._end_controlled_stop(ax, f"the {ax.stop_sensor} the ramp runs on fell silent")
+            return 0.0
         trusted = ax.enc_rate if ax.stop_sensor == "encoder" else rate
-        ref, verdict = ax.stop.update(trusted, dt)
+        still = ax.enc_rate if quiet_enc < self._trusted_quiet_max else None
+        ref, verdict = ax.stop.update(trusted, dt, still)
         if verdict is not None:
             self._end_controlled_stop(ax, verdict)
             return 0.0
@@ -386,6 +421,8 @@ class Daemon:
         ax.stepping = False
         if was == ENABLED:
             self._event("state", ax.name, None, "disabled")
+        elif was == STOPPING:   # a disable cuts a controlled stop: output off at once
+            self._end_controlled_stop(ax, "cut by disable")
 
     def enable_all(self) -> None:
         """Enable every idle axis (the profile's start); the driver hears a live host first."""
@@ -396,6 +433,9 @@ class Daemon:
         self.profile.start({ax.name: ax.generator.position for ax in self.axes})
 
     def disable_all(self) -> None:
+        for ax in self.axes:   # a controlled stop still running at the end is cut (recorded so)
+            if ax.lifecycle.state == STOPPING:
+                self._end_controlled_stop(ax, "cut at shutdown")
         for _ in range(3):  # more than once: a single lost frame must not leave a motor driven
             for ax in self.axes:
                 self._disable(ax)
@@ -418,11 +458,20 @@ class Daemon:
         plan = self._plan_cache
         reads = []
         for k, entry in enumerate(plan):
-            reads.append(self._read_axis(k, entry, now, t))
+            try:
+                reads.append(self._read_axis(k, entry, now, t, dt))
+            except Exception as err:  # nothing in one axis's reading may stop the cycle
+                self._latch(entry[0], "control_error", f"{type(err).__name__} in the read stage: {err}")
+                reads.append((entry[0].position, 0.0))
         self._slow_dt += dt
         if self.cycles % SLOW_CHECK_EVERY == 0:
-            self._slow_checks(self._slow_dt)
+            try:
+                self._slow_checks(self._slow_dt)
+            except Exception as err:
+                self._latch(None, "control_error", f"{type(err).__name__} in the link checks: {err}")
             self._slow_dt = 0.0
+        if not self.armed:
+            self._check_startup(t)
         t1 = pc()
         outs = []
         for entry, (pos, rate) in zip(plan, reads):
@@ -468,8 +517,14 @@ class Daemon:
 
     def _commands(self) -> None:
         """At the cycle boundary: every safety command waiting (estop, disable, stop) first,
-        then at most one other command (see :meth:`NullPort.poll`)."""
-        for req in self.port.poll_all():
+        then at most one other command (see :meth:`NullPort.poll_all`). A command link that
+        is lost (the telemetry process gone) is a turret fault: nobody could stop a jog."""
+        port = self.port
+        reqs = port.poll_all()
+        if getattr(port, "lost", False) and not self._link_lost:
+            self._link_lost = True
+            self._latch(None, "command_link_lost", "the command pipe from the telemetry process closed")
+        for req in reqs:
             req_id, cmd = req
             try:
                 reply = self.handle(cmd)
@@ -477,21 +532,18 @@ class Daemon:
                 reply = C.refuse(f"internal error: {type(err).__name__}: {err}")
             self.port.reply(req_id, reply)
 
-    def _read_axis(self, k: int, entry, now: float, t: float) -> tuple[float, float]:
+    def _read_axis(self, k: int, entry, now: float, t: float, dt: float) -> tuple[float, float]:
         """The read stage of one axis: staleness, plausibility, unwrapping, the rate checks'
         bookkeeping, driver feedback. Returns (position, gyro rate)."""
         ax = entry[0]
-        enc, gyro = entry[1].latest, entry[2].latest
-        if ax.lifecycle.state == STARTING:
+        if not ax.armed:
             self._arm_step(ax, t)
             return (ax.position, 0.0)
-        if enc is None or gyro is None:
-            self._latch(ax, "no_readings", "no sensor readings")
-            return (ax.position, 0.0)
+        enc, gyro = entry[1].latest, entry[2].latest
         # Staleness counts the cycles this loop ran without a new reading, so a freeze of the
         # whole machine (the loop stalls too, and skips its missed cycles) is not a sensor
         # fault; a silent sensor or a stalled data path is, after ``limit`` cycles. A reading
-        # the plausibility guard rejects is no new reading.
+        # the plausibility guard rejects, or a repeat of the last one, is no new reading.
         seen, quiet, limit = self._seen, self._quiet, self._stale_cycles
         fresh = [False, False]
         for i, (reading, link, guard, name) in enumerate(((enc, entry[1], ax.enc_guard, "encoder"),
@@ -499,10 +551,14 @@ class Daemon:
             j = 2 * k + i
             if reading[1] != seen[j]:
                 seen[j] = reading[1]
-                if guard.check(reading[0], reading[2]):
+                verdict = guard.check(reading[0], reading[2], t)
+                if verdict == ACCEPTED:
                     fresh[i] = True
-                else:
+                elif verdict == REJECTED:
                     link.health.implausible += 1
+                    if guard.resync_due:
+                        self._resync(ax, name, reading, t)
+                        fresh[i] = True
             if fresh[i]:
                 quiet[j] = 0
             else:
@@ -516,10 +572,13 @@ class Daemon:
                 ax.window_quiet[i] = quiet[j]
             if quiet[j] >= limit:
                 self._latch(ax, f"stale_{name}", f"stale {name}: no new reading for {quiet[j]} cycles "
-                                                 f"({1e3 * age:.1f} ms)", lost=name)
+                                                 f"({1e3 * quiet[j] * dt:.0f} ms of loop time)", lost=name)
+        rate = ax.gyro_guard.last
+        ax.enc_pred += rate * dt
         raw = ax.enc_guard.last
         pos = unwrap(ax.position, raw) if ax.config.limits.continuous else raw
         if fresh[0]:
+            ax.enc_pred = 0.0
             ticks = (ax.enc_guard.counter - ax.enc_counter) & 0xFF
             if ticks:
                 span = ticks * self.device_period_s
@@ -529,7 +588,7 @@ class Daemon:
             ax.window_ticks += ticks
             ax.enc_counter = ax.enc_guard.counter
         ax.position = pos
-        rate = ax.gyro_guard.last
+        ax.still_cycles = ax.still_cycles + 1 if abs(ax.enc_rate) < self.cfg.loop.ss1_standstill_rad_s else 0
         # Gyro against encoder, by the devices' sample counters (not the loop's timing):
         # each gyro sample stands for the ticks since the previous one.
         if fresh[1]:
@@ -537,6 +596,22 @@ class Daemon:
             ax.gyro_counter = ax.gyro_guard.counter
         self._check_feedback(ax, entry[10].latest)
         return (pos, rate)
+
+    def _resync(self, ax: AxisRuntime, name: str, reading, t: float) -> None:
+        """A stream consistent again but displaced (after a stall, or a real jump): re-seed
+        its plausibility check. The gyro's rate is absolute; the encoder of a continuous
+        axis keeps the turn nearest the position the gyro predicts since its last accepted
+        reading (an error of less than π: never a turn off), a multi-turn encoder is absolute."""
+        guard = ax.enc_guard if name == "encoder" else ax.gyro_guard
+        before = guard.last
+        guard.seed(reading[0], reading[2], t)
+        guard.resyncs += 1
+        if name == "encoder" and ax.config.limits.continuous:
+            predicted = ax.position + ax.enc_pred
+            ax.position = unwrap(predicted, reading[0])
+            ax.enc_prev = ax.position
+        self._event("resync", ax.name, None, f"{name} re-synchronised after {guard.resync_frames} consistent "
+                                             f"rejected readings: {before:.4f} → {reading[0]:.4f}")
 
     def _update_axis(self, entry, pos: float, rate: float, t: float, dt: float) -> tuple[float, float]:
         """The update stage of one axis: (reference, command)."""
@@ -588,7 +663,7 @@ class Daemon:
     def _slow_checks(self, dt: float) -> None:
         """Every SLOW_CHECK_EVERY cycles: link errors per stream, CAN error frames, bus-off."""
         for ax in self.axes:
-            if ax.lifecycle.state == STARTING:
+            if not ax.armed:
                 continue
             d = ax.devices
             for bucket, (name, link) in zip(ax.buckets, (("encoder", d.encoder), ("gyro", d.gyro),
@@ -596,7 +671,7 @@ class Daemon:
                 h = link.health
                 if bucket.feed_total(error_total(h), dt):
                     self._latch(ax, "link_errors", f"{name}: {h.crc_errors} CRC, {h.length_errors} length, "
-                                                   f"{h.counter_gaps} counter-gap, {h.late} late, "
+                                                   f"{h.gap_events} counter gaps ({h.counter_gaps} frames), {h.late} late, "
                                                    f"{h.implausible} implausible errors so far, more than "
                                                    f"{bucket.capacity:g} within "
                                                    f"{self.cfg.loop.link_errors_window_s:g} s",
@@ -604,7 +679,7 @@ class Daemon:
                                 category=None if name != "feedback" else 0)
         lp = self.cfg.loop
         for ax in self.axes:
-            if ax.lifecycle.state == STARTING:
+            if not ax.armed:
                 continue
             # Gyro against encoder over a window: their difference is the gyro's error plus the
             # deck's rate (the gyro is inertial, the encoder relative to the deck). Integrated,
@@ -628,6 +703,10 @@ class Daemon:
                 ax.gyro_angle, ax.window_from, ax.window_ticks = 0.0, ax.position, 0
                 ax.window_quiet = [0, 0]
         st = self.transport.stats
+        if not self._can_based:   # error frames before the loop's first look are not judged
+            self._can_based = True
+            self._can_bucket.feed_total(st.error_frames, 0.0)
+            self._can_bucket.level = 0.0
         if st.bus_off:
             self._latch(None, "bus_off", f"{self.transport.name}: the CAN controller is bus-off")
         if self._can_bucket.feed_total(st.error_frames, dt):
@@ -719,8 +798,8 @@ class Daemon:
             from . import validate as V
             # A step's reference is where the step goes, not where the axis is: a move or jog
             # that takes over starts from where the axis is (checked so, then rebased).
-            gen = (V.GeneratorView(ax.position, ax.position, HOLD) if ax.stepping and verb in ("move", "rate")
-                   else ax.generator)
+            gen = (V.GeneratorView(ax.position, ax.position, HOLD, ax.gyro_guard.last)
+                   if ax.stepping and verb in ("move", "rate") else ax.generator)
             refusal = V.check(cmd, ax.config, ax.rate_limit, gen, ax.controller.structure, ax.name,
                               self.period_s, ax.choice)
             if refusal is not None:
@@ -774,15 +853,29 @@ class Daemon:
         return C.refuse(f"unhandled command {verb!r}")
 
     def _fault_cause(self, ax: AxisRuntime) -> str | None:
-        """What still holds the axis's fault, or None if its cause is gone."""
+        """What still holds any of the axis's latched faults (the first, and those that cut
+        its controlled stop short), or None if every cause is gone."""
+        if not ax.armed:
+            return "its device streams are not armed yet (start-up)"
+        for f in (ax.lifecycle.fault, *ax.lifecycle.more):
+            cause = self._cause_of(ax, f)
+            if cause:
+                return cause
+        return None
+
+    def _cause_of(self, ax: AxisRuntime, f) -> str | None:
         now = self.clock()
-        f = ax.lifecycle.fault
         stale = self.cfg.loop.stale_after_s
         enc, gyro, fb = ax.devices.encoder.latest, ax.devices.gyro.latest, ax.devices.feedback.latest
         if f.code in ("stale_encoder", "no_readings") and (enc is None or now - enc[1] > stale):
             return "the encoder is still silent"
         if f.code in ("stale_gyro", "no_readings") and (gyro is None or now - gyro[1] > stale):
             return "the gyro is still silent"
+        for name, guard in (("encoder", ax.enc_guard), ("gyro", ax.gyro_guard)):
+            if f.code in (f"stale_{name}", "link_errors", "sensor_mismatch") and guard._cand_run:
+                return f"the {name}'s latest readings are still implausible (rejected)"
+        if f.code == "command_link_lost" and self._link_lost:
+            return "the command link is still down: restart the daemon"
         if f.code == "stale_feedback" and (fb is None or now - fb[4] > self.cfg.loop.feedback_stale_after_s):
             return "the driver's feedback is still silent"
         if f.code.startswith("driver_") and (fb is None or fb[3]):
@@ -819,7 +912,7 @@ class Daemon:
                        and abs(gen.position - pos) <= ax.config.limits.settle_band_rad)
             axes[ax.name] = {
                 "state": ax.lifecycle.state, "mode": "step" if ax.stepping else gen.mode,
-                "position_rad": pos, "rate_rad_s": gyro[0] if gyro else None,
+                "position_rad": pos, "rate_rad_s": ax.gyro_guard.last if gyro else None,
                 "reference_rad": gen.position, "target_rad": gen.target if gen.mode != JOG else None,
                 "settled": settled, "fault": ax.lifecycle.fault.as_dict() if ax.lifecycle.fault else None,
                 "gyro_minus_encoder_rad_s": ax.last_mismatch,
@@ -840,7 +933,11 @@ class Daemon:
                 and t - self.profile_t0 >= self.cfg.profile.duration_s)
 
     def _after_cycle(self, t: float) -> None:
-        """Start the profile once every axis is armed (its time starts then)."""
+        """Once every axis is armed: say so (``on_armed``, once), start the profile (its time
+        starts then)."""
+        if self.on_armed is not None and self.armed:
+            on_armed, self.on_armed = self.on_armed, None
+            on_armed()
         if self.has_profile and self.profile_t0 is None and self.armed:
             self.enable_all()
             self.profile_t0 = t + self.period_s   # profile time 0 is the next cycle, the first enabled
@@ -849,14 +946,18 @@ class Daemon:
         """Shutdown: every enabled axis decelerates to rest; returns the rest deadline (s of loop time)."""
         for ax in self.axes:
             if ax.lifecycle.state == ENABLED:
+                if ax.stepping:   # decelerate from where the axis is, not from the step's end
+                    ax.generator.rebase(ax.position, ax.gyro_guard.last)
                 ax.stepping = False
                 ax.generator.stop()
         self.host.heartbeat(HOST_STATE_STOPPING)
         return REST_TIMEOUT_S
 
     def _at_rest(self) -> bool:
-        return all(ax.lifecycle.state != STOPPING and (ax.lifecycle.state != ENABLED or ax.generator.mode == HOLD)
-                   for ax in self.axes)
+        """Every enabled axis's reference stopped and the axis itself still (its encoder's rate
+        below standstill for REST_STILL_CYCLES), no controlled stop in progress."""
+        return all(ax.lifecycle.state != STOPPING and (ax.lifecycle.state != ENABLED or (
+            ax.generator.mode == HOLD and ax.still_cycles >= REST_STILL_CYCLES)) for ax in self.axes)
 
     def run(self, pacer, stop) -> None:
         """The cycle, paced by ``pacer`` (:class:`RealtimePacer` or :class:`LockstepPacer`),

@@ -150,7 +150,9 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
                                 lc.cpu_dma_latency, 1.0 / lc.rate_hz)
             for note in rt.notes:
                 log(f"turretd run: {note}")
-        notifier.ready(_status_line(daemon))
+        # READY=1 once every device stream is armed (the loop calls it once, from its thread;
+        # the notify socket is non-blocking): a client that asks then finds every axis idle.
+        daemon.on_armed = lambda: notifier.ready(_status_line(daemon))
         started = time.monotonic()
         (daemon.run_lockstep if lockstep else daemon.run_realtime)(stop)
         wall = time.monotonic() - started

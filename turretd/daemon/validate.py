@@ -22,13 +22,14 @@ Every number must be finite. Then, per command:
   garbage), and a relative move may put the target at most ``RELATIVE_MAX_RAD`` (one turn,
   2π) from the current reference: more than one turn is never needed to reach any angle.
   ``rate_rad_s``, if given, in ``(0, rate limit]``; ``accel_rad_s2``, if given, in
-  ``(0, accel_max_rad_s2]``.
+  ``(0, accel_max_rad_s2]``; on an axis with position limits that is moving, the axis must
+  come to rest inside them at that deceleration from its rate now.
 * **rate** (jog): ``|rate_rad_s| <= rate limit``; ``accel_rad_s2`` as for a move; only on an
   axis without position limits (jog a limited axis with moves).
-* **step**: ``amplitude_rad`` non-zero; the target (reference + amplitude) within the limits,
-  or, on an axis without both limits, ``|amplitude_rad| <= RELATIVE_MAX_RAD`` (one turn: a
-  step is a relative move without a profile; a turn is below the span of 4π and every
-  angle is reachable with it); ``duration_s`` in ``(0, 600]``; ``settling_band`` in ``(0, 1)``.
+* **step**: ``amplitude_rad`` non-zero and ``|amplitude_rad| <= STEP_MAX_RAD`` (1 rad: a step is
+  a raw test of the loop, moves go through ``move``); the target (reference + amplitude) and
+  a quarter of the step beyond it (its overshoot allowance) within the limits;
+  ``duration_s`` in ``(0, 600]``; ``settling_band`` in ``(0, 1)``.
 * **gains**: ``controller`` one of :data:`turretd.control.build.CONTROLLERS` except
   ``adaptive-literal`` (:data:`LIVE_CONTROLLERS`): the paper's adaptive law exactly as printed,
   without its guards, is for offline studies (``turretd step --offline``); on geared-50kg's
@@ -94,11 +95,12 @@ RULES = [
     "`move`: the target within `position_min_rad`/`position_max_rad`; on an axis without both limits "
     "(a continuous azimuth) |absolute angle| <= 4π, and a relative move puts the target at most one "
     "turn (2π) from the reference; `rate_rad_s` in (0, rate limit]; `accel_rad_s2` in "
-    "(0, `accel_max_rad_s2`].",
+    "(0, `accel_max_rad_s2`]; an axis with position limits that is moving must come to rest "
+    "inside them at that deceleration from its rate now.",
     "`rate`: |`rate_rad_s`| <= the rate limit; `accel_rad_s2` in (0, `accel_max_rad_s2`]; only on an "
     "axis without position limits.",
-    "`step`: `amplitude_rad` non-zero, the target within the limits (without both limits: "
-    "|amplitude| <= 2π); `duration_s` in (0, 600]; `settling_band` in (0, 1).",
+    "`step`: `amplitude_rad` non-zero, |amplitude| <= 1 rad, the target and a quarter of the "
+    "step beyond it within the limits; `duration_s` in (0, 600]; `settling_band` in (0, 1).",
     "`gains`: `controller` one of " + ", ".join(f"`{c}`" for c in LIVE_CONTROLLERS) + " "
     "(`adaptive-literal`, the paper's law without guards, only offline); cascade "
     "0 < `kp` <= ω_r/2 with ω_r = 2π·`control.rate.bandwidth_hz` (damping of the position loop "
@@ -109,12 +111,16 @@ RULES = [
 ]
 
 
+STEP_MAX_RAD = 1.0   # a step is a test of the loop (the CLI's default amplitude is 1 rad)
+
+
 class GeneratorView(NamedTuple):
     """What :func:`check` reads of a reference generator (a stand-in for one about to be rebased)."""
 
     position: float
     target: float
     mode: str
+    rate: float = 0.0
 
 
 def _bounded(lim: LimitsConfig) -> bool:
@@ -194,6 +200,22 @@ def _accel(cmd, lim: LimitsConfig) -> dict | None:
     return None
 
 
+def _can_stop(cmd, lim: LimitsConfig, gen, name: str) -> dict | None:
+    """A move or jog that takes over a moving axis starts from its rate: at the commanded
+    deceleration (the axis's limit if none) it must come to rest inside the position limits,
+    whatever it is asked to do next."""
+    v = getattr(gen, "rate", 0.0) or 0.0
+    if v == 0.0 or not (lim.position_min_rad is not None or lim.position_max_rad is not None):
+        return None
+    a = cmd.accel_rad_s2 or lim.accel_max_rad_s2
+    rest = gen.position + v * abs(v) / (2.0 * a)
+    if in_limits(name, lim, rest):
+        return C.refuse(f"at {a:g} rad/s² from {v:.3g} rad/s the {name} axis would come to rest at {rest:.4g} rad, "
+                        f"beyond its limits: use a larger acceleration (at most {lim.accel_max_rad_s2:g})",
+                        "accel_rad_s2")
+    return None
+
+
 def ki_max(axis: AxisConfig, kp: float, period_s: float | None, structure: str | None = None) -> float:
     """The largest kI the axis takes with ``kp`` at loop period ``period_s`` (see above)."""
     if (structure or axis.control.structure) == "cascade" and period_s:
@@ -230,24 +252,28 @@ def check(cmd, axis: AxisConfig, rate_limit: float, gen, structure: str | None =
             return C.refuse(refusal, "position_rad")
         if cmd.rate_rad_s is not None and not 0 < cmd.rate_rad_s <= rate_limit:
             return C.refuse(f"rate {cmd.rate_rad_s:g} rad/s outside (0, {rate_limit:g}]", "rate_rad_s")
-        return _accel(cmd, lim)
+        return _accel(cmd, lim) or _can_stop(cmd, lim, gen, name)
     if verb == "rate":
         if abs(cmd.rate_rad_s) > rate_limit:
             return C.refuse(f"rate {cmd.rate_rad_s:g} rad/s beyond the {name} limit {rate_limit:g} rad/s",
                             "rate_rad_s")
         if lim.position_min_rad is not None or lim.position_max_rad is not None:
             return C.refuse(f"{name} has position limits: jog it with moves, not at a rate", "axis")
-        return _accel(cmd, lim)
+        return _accel(cmd, lim) or _can_stop(cmd, lim, gen, name)
     if verb == "step":
         amp = cmd.amplitude_rad
         if amp == 0:
             return C.refuse("a step needs a non-zero amplitude", "amplitude_rad")
-        if not _bounded(lim) and abs(amp) > RELATIVE_MAX_RAD:
-            return C.refuse(f"step of {amp:g} rad on {name}: at most {RELATIVE_MAX_RAD:.6g} rad (one turn)",
-                            "amplitude_rad")
-        refusal = in_limits(name, lim, gen.position + amp)
-        if refusal:
-            return C.refuse(refusal, "amplitude_rad")
+        if abs(amp) > STEP_MAX_RAD:
+            return C.refuse(f"step of {amp:g} rad on {name}: at most {STEP_MAX_RAD:g} rad (a step is a test of "
+                            f"the loop; move the axis with a move)", "amplitude_rad")
+        # A raw step overshoots: its target and a quarter of the step beyond it (the
+        # following-error allowance of a step) must be within the limits.
+        for probe in (gen.position + amp, gen.position + 1.25 * amp):
+            refusal = in_limits(name, lim, probe)
+            if refusal:
+                return C.refuse(refusal + (" (a step's target + 25 % for its overshoot)" if probe != gen.position + amp
+                                           else ""), "amplitude_rad")
         if not 0 < cmd.duration_s <= DURATION_MAX_S:
             return C.refuse(f"duration {cmd.duration_s:g} s outside (0, {DURATION_MAX_S:g}]", "duration_s")
         if not 0 < cmd.settling_band < 1:

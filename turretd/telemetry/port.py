@@ -33,6 +33,7 @@ class DaemonPort:
         self.pipe_errors = 0
         self._waiting: collections.deque = collections.deque()
         self._sent_at: dict = {}
+        self.lost = False
 
     @property
     def names(self) -> dict:
@@ -74,6 +75,7 @@ class DaemonPort:
                     self._waiting.append((msg[1], msg[2]))
         except (EOFError, OSError):
             self.pipe_errors += 1
+            self.lost = True   # nobody can command the loop any more: it latches command_link_lost
         if self._waiting:
             safety.append(self._waiting.popleft())
         return safety

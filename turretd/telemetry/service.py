@@ -18,6 +18,7 @@ tells it to, or when the daemon's end of the pipe closes, after closing the reco
 
 from __future__ import annotations
 
+import collections
 import itertools
 import json
 import queue
@@ -99,6 +100,18 @@ def acl_rules(access) -> dict:
             "subjects": subjects, "policies": policies}
 
 
+STEPS_MAX = 2   # step tests running at once (each holds a thread for its duration)
+
+
+def _drain(q: queue.Queue) -> list:
+    out = []
+    while True:
+        try:
+            out.append(q.get_nowait())
+        except queue.Empty:
+            return out
+
+
 def _finish(query) -> None:
     """Finalise a query answered outside its callback (else the client waits for its timeout)."""
     try:
@@ -149,8 +162,11 @@ class TelemetryService:
         self._send_lock = threading.Lock()
         self._safety_q: queue.Queue = queue.Queue()
         self._general_q: queue.Queue = queue.Queue(maxsize=10_000)
-        self._workers = [threading.Thread(target=self._worker, args=(q,), name=f"telemetry-{n}", daemon=True)
-                         for n, q in (("safety", self._safety_q), ("commands", self._general_q))]
+        self._steps = threading.BoundedSemaphore(STEPS_MAX)
+        self._workers = [threading.Thread(target=self._safety_worker, args=(self._safety_q,), name="telemetry-safety",
+                                          daemon=True),
+                         threading.Thread(target=self._worker, args=(self._general_q,), name="telemetry-commands",
+                                          daemon=True)]
         for w in self._workers:
             w.start()
         self._pending: dict[int, list] = {}
@@ -211,12 +227,19 @@ class TelemetryService:
             except ValueError as err:
                 self._answer(query, verb, payload, C.refuse(str(err), getattr(err, "field", None)))
                 return
-            if verb == "step":
+            if verb == "step":   # runs for its duration: a thread of its own, at most STEPS_MAX at once
+                if not self._steps.acquire(blocking=False):
+                    self._answer(query, verb, payload, C.refuse(f"{STEPS_MAX} step tests are running already"))
+                    return
+
                 def run_step():
                     try:
                         self._run_step(query, cmd, payload)
                     except Exception as err:  # the step's thread answers too, whatever happens
                         self._answer(query, verb, payload, C.refuse(f"internal error: {type(err).__name__}: {err}"))
+                    finally:
+                        self._steps.release()
+                        _finish(query)
                 threading.Thread(target=run_step, daemon=True).start()
                 return
             # The callback only hands the query on: a worker waits for the loop, so no query
@@ -236,37 +259,49 @@ class TelemetryService:
     def _worker(self, q: queue.Queue) -> None:
         """Answer the queued queries in order. Read-only queries waiting together (a flood of
         ``status`` from any number of sessions) are answered by one request to the loop."""
+        held: collections.deque = collections.deque()   # set aside behind a batch, in order
         while True:
-            item = q.get()
+            item = held.popleft() if held else q.get()
             if item is None:
                 return
             batch = [item]
             if item[1] in COALESCED_VERBS:
                 rest = []
-                while True:
-                    try:
-                        other = q.get_nowait()
-                    except queue.Empty:
-                        break
+                for other in [*held, *_drain(q)]:
                     if other is None:
-                        q.put(None)
-                        break
-                    (batch if other[1] == item[1] else rest).append(other)
-                for other in rest:   # other verbs keep their order behind this batch
-                    q.put(other)
+                        rest.append(None)
+                    else:
+                        (batch if other[1] == item[1] else rest).append(other)
+                held = collections.deque(rest)
             try:
                 reply = self.request(item[3])
             except Exception as err:
                 reply = C.refuse(f"internal error: {type(err).__name__}: {err}")
-            for query, verb, payload, _ in batch:
-                try:
-                    self._answer(query, verb, payload, reply)
-                except Exception:
-                    pass
-                finally:
-                    _finish(query)
-            del item, batch, query   # no reference left: the query is final
+            self._answer_all(batch, reply)
+            del item, batch   # no reference left: the queries are final
 
+    def _safety_worker(self, q: queue.Queue) -> None:
+        """Every safety command waiting goes to the loop at once (the loop applies them all at
+        its next cycle), then each gets its reply: one session's flood of ``stop`` cannot hold
+        another's ``estop`` back."""
+        while True:
+            items = [q.get(), *_drain(q)]
+            if None in items:
+                return
+            slots = [self._send(item[3]) for item in items]
+            for item, slot in zip(items, slots):
+                reply = slot if isinstance(slot, dict) else self._wait(slot, 3.0)
+                self._answer_all([item], reply)
+            del items, slots
+
+    def _answer_all(self, batch, reply: dict) -> None:
+        for query, verb, payload, _ in batch:
+            try:
+                self._answer(query, verb, payload, reply)
+            except Exception:
+                pass
+            finally:
+                _finish(query)
 
     def _answer(self, query, verb: str, payload: bytes, reply: dict) -> None:
         """Record the request and its reply, then reply; whatever fails in between, the client
@@ -296,6 +331,11 @@ class TelemetryService:
         this process has the configuration the loop runs)."""
         if type(cmd).__struct_config__.tag == "config":
             return {"ok": True, "config": msgspec.to_builtins(self.cfg)}
+        slot = self._send(cmd)
+        return slot if isinstance(slot, dict) else self._wait(slot, timeout)
+
+    def _send(self, cmd):
+        """Hand ``cmd`` to the loop: (req_id, slot) to wait on, or a refusal."""
         req_id = next(self._ids)
         slot = [threading.Event(), None]
         self._pending[req_id] = slot
@@ -303,10 +343,16 @@ class TelemetryService:
             try:
                 self.conn.send(("cmd", req_id, cmd, time.monotonic()))
             except (BrokenPipeError, OSError):
+                self._pending.pop(req_id, None)
                 return C.refuse("the control loop is not running")
+        return req_id, slot
+
+    def _wait(self, sent, timeout: float) -> dict:
+        req_id, slot = sent
         if not slot[0].wait(timeout):
             self._pending.pop(req_id, None)
-            return C.refuse(f"the control loop did not answer within {timeout:g} s")
+            return C.refuse(f"the control loop did not answer within {timeout:g} s (the command may "
+                            f"still be applied: ask status)")
         return slot[1]
 
     def _run_step(self, query, cmd, payload: bytes) -> None:
