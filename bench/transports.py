@@ -94,7 +94,7 @@ def cold_vs_warm_us(n: int = 400) -> dict:
 
     from turretd.config import load_turret
     from turretd.control.build import build_axis_controller
-    from turretd.daemon.timing import abs_sleep
+    from turretd.timing import abs_sleep
     try:
         dma = open("/dev/cpu_dma_latency", "wb", buffering=0)
         dma.write(struct.pack("i", 0))

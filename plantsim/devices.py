@@ -293,7 +293,7 @@ class SimulatedTurret:
         self._send_readings(k)
 
     def _run_realtime(self, stop: threading.Event, on_running=None) -> None:
-        from turretd.daemon.timing import DeadlineTimer
+        from turretd.timing import DeadlineTimer
         timer = DeadlineTimer(self.turret.period_s)
         self.tick(0, self.clock())
         steady = 0

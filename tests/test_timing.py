@@ -2,7 +2,7 @@
 
 import pytest
 
-from turretd.daemon.timing import DeadlineTimer
+from turretd.timing import DeadlineTimer
 
 
 class FakeClock:

@@ -9,7 +9,7 @@ without the rest phase (lock-step: nothing moves between SYNCs anyway).
 
 from __future__ import annotations
 
-from .timing import DeadlineTimer
+from ..timing import DeadlineTimer
 
 
 class RealtimePacer:
