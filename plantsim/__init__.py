@@ -5,8 +5,10 @@ in simulated time); the device-level simulator that plays encoder, gyro and driv
 bus is built on the same objects.
 """
 
+from turretd.control.motor_model import MotorModel
+
 from .axis import AxisPlant
-from .motor import MotorModel, discretize
+from .motor import discretize
 from .sensors import Encoder, Gyro
 from .ship import ShipMotion, sea_state_parameters
 from .turret import TurretPlant

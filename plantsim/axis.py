@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import math
 from turretd.config.schema import DriverConfig, MechanicsConfig, MotorConfig
+from turretd.control.motor_model import MotorModel
 
-from .motor import MotorModel, discretize
+from .motor import discretize
 from .substeps import substeps
 
 VOLTAGE = 0

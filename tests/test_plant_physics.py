@@ -40,7 +40,7 @@ def test_voltage_step_matches_the_analytic_transfer_function(motor):
 
 
 def test_eq14_time_constants_are_those_of_the_paper():
-    from plantsim.motor import MotorModel
+    from turretd.control.motor_model import MotorModel
     m = MotorModel.from_config(load_motor("A"), NO_LOAD)
     assert m.tm_s == pytest.approx(6.65 * 0.66e-5 / (0.0841 * 0.0869))
     assert m.ts_s == pytest.approx(1.15e-3 / 6.65)
@@ -126,7 +126,7 @@ def test_base_acceleration_turns_an_unpowered_axis_the_other_way():
 
 
 def test_reflected_load_follows_the_gear_ratio_squared():
-    from plantsim.motor import MotorModel
+    from turretd.control.motor_model import MotorModel
     m = MotorModel.from_config(load_motor("A"), MechanicsConfig(gear_ratio=100, load_inertia_kg_m2=3.0))
     assert m.inertia_kg_m2 == pytest.approx(0.66e-5 + 3.0 / 1e4)
     p = AxisPlant(load_motor("A"), MechanicsConfig(gear_ratio=100), DriverConfig(), DT, False)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from plantsim.motor import MotorModel
 from turretd.config.schema import AxisConfig, GainsConfig, KalmanConfig
 
 from .adaptive import AdaptiveGuards, AdaptiveKalmanPI, RateLoopInverseModel, VoltageInverseModel
@@ -17,6 +16,7 @@ from .axis import AxisController
 from .feedback_filter import FeedbackFilter
 from .kalman import KalmanSettings
 from .kalman_pi import KalmanPI
+from .motor_model import MotorModel
 from .pid import PID
 from .rate_loop import RatePI
 
