@@ -110,7 +110,7 @@ def reached(monkeypatch):
         seen.append(cfg)
         raise TurretdError("reached the daemon")
 
-    import turretd.daemon.runner as runner
+    import turretd.process.daemon as runner
     monkeypatch.setattr(runner, "run_daemon", fake_run_daemon)
     monkeypatch.delenv("NOTIFY_SOCKET", raising=False)
     return seen

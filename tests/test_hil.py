@@ -16,7 +16,7 @@ from plantsim.devices import SimulatedTurret
 from turretd.config.schema import (BusConfig, HilConfig, LoopConfig, MoveConfig, ProfileConfig,
                                    SimConfig)
 from turretd.daemon.loop import Daemon
-from turretd.daemon.runner import run_daemon
+from turretd.process.daemon import run_daemon
 from turretd.metrics import step_metrics
 from turretd.steptest import StepSpec, run_step
 

@@ -32,7 +32,7 @@ def lockstep_option(f):
 @lockstep_option
 def sim_cmd(config_path, port, lockstep):
     """Play every device of the turret on the configured bus, in real time or lock-step."""
-    from ..daemon.runner import run_sim
+    from plantsim.runner import run_sim
     cfg = load(config_path, port)
     stats = run_sim(cfg, cfg.loop.lockstep if lockstep is None else lockstep, ready=_say)
     click.echo(f"turretd sim: stopped after {stats['ticks']} ticks; watchdog trips {stats['watchdog_trips']}")
@@ -64,7 +64,7 @@ def run_cmd(config_path, port, lockstep, result_path, as_json, record_dir, no_re
     """Run the control daemon: connect to the devices, every axis idle, and serve commands
     until SIGTERM/SIGINT; with --profile, run the file's scripted profile instead."""
     import msgspec
-    from ..daemon.runner import dump, run_daemon
+    from ..process.daemon import dump, run_daemon
     cfg = load(config_path, port)
     rep = msgspec.structs.replace
     if run_profile and no_profile:

@@ -1,9 +1,8 @@
-"""Running the two halves of a HIL set-up: the simulator and the daemon."""
+"""Running the daemon's half of a HIL set-up: the control loop and its telemetry process."""
 
 from __future__ import annotations
 
 import json
-import signal
 import sys
 import threading
 import time
@@ -11,74 +10,10 @@ import time
 from drivers.transports.factory import open_bus
 from turretd.config.schema import HilConfig
 
+from ..daemon import realtime
+from ..daemon.loop import Daemon
 from ..errors import TurretdError
-from . import realtime
-from .loop import Daemon
-
-
-def _stop_on_signals() -> threading.Event:
-    stop = threading.Event()
-
-    def handler(signum, frame):
-        stop.set()
-
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        signal.signal(sig, handler)
-    return stop
-
-
-def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
-    """Play the turret's devices until SIGTERM/SIGINT; return the simulator's counters."""
-    from plantsim.devices import SimulatedTurret
-    from plantsim.hub import RemoteHub
-    stop = _stop_on_signals()
-    from plantsim.serial_endpoint import SerialEndpoint
-    hub = RemoteHub(cfg.sim.hub, cfg.sim.bus) if cfg.sim.hub is not None else None
-    transport = open_bus(cfg.sim.bus)
-    endpoints = {name: SerialEndpoint(link.sim_listen.host, link.sim_listen.port)
-                 for name, link in cfg.serial.items() if link.sim_listen is not None}
-    axis_index = {name: k for k, name in enumerate(cfg.turret.axes)}
-    links = {}
-    for key, link in cfg.device_links.items():
-        axis, _, device = key.partition(".")
-        if link in endpoints:
-            links[(axis_index[axis], device)] = endpoints[link]
-    sim = SimulatedTurret(cfg.turret, cfg.sim, transport, lockstep, links=links)
-    inject = None
-    if cfg.sim.inject_listen is not None:
-        from plantsim.inject_endpoint import InjectEndpoint
-        ep = cfg.sim.inject_listen
-        try:
-            inject = InjectEndpoint(ep.host, ep.port, sim.faults, lambda: sim.fault_time() or 0.0)
-        except OSError as err:  # the devices still run; only run-time injection is unavailable
-            ready(f"turretd sim: no fault injection at udp {ep.host}:{ep.port} ({err.strerror})")
-    if cfg.sim.priority > 0:
-        import os
-        try:  # threads started from here on (hub, transport) inherit it
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(cfg.sim.priority))
-        except OSError as err:
-            ready(f"turretd sim: SCHED_FIFO {cfg.sim.priority} refused ({err.strerror}); running SCHED_OTHER")
-    try:
-        if hub is not None:
-            hub.start()
-        where = hub.url if hub is not None else f"{cfg.sim.bus.interface}:{cfg.sim.bus.channel}"
-        # "ready" only once the physics is compiled and every device sends at its rate.
-        sim.run(stop, on_running=lambda: ready(
-            f"turretd sim: ready, {len(sim.names)} axes ({', '.join(sim.names)}), "
-            f"{'lock-step' if lockstep else 'real time'}, serving {where}"))
-    finally:
-        if inject is not None:
-            inject.close()
-        transport.close()
-        for ep in endpoints.values():
-            ep.close()
-        if hub is not None:
-            hub.close()
-    return {"ticks": sim.stats.ticks, "syncs": sim.stats.syncs, "overruns": sim.stats.overruns,
-            "injections": sim.faults.log,
-            "watchdog_trips": [d.trips for d in sim.stats.drivers],
-            "bad_commands": [d.bad_commands for d in sim.stats.drivers],
-            "bad_heartbeats": sim.stats.bad_heartbeats}
+from ..signals import stop_on_signals
 
 
 def start_telemetry(cfg: HilConfig, n_axes: int):
@@ -122,10 +57,10 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
     idle until commanded. A stream not armed within ``loop.startup_timeout_s`` of the loop's
     first cycle fails the start-up (TurretdError naming it).
     """
-    from .notify import LoopHealth, Notifier
+    from ..daemon.notify import LoopHealth, Notifier
     lockstep = cfg.loop.lockstep if lockstep is None else lockstep
     if stop is None:
-        stop = _stop_on_signals()
+        stop = stop_on_signals()
     notifier = notifier or Notifier()
     # A helper thread holding the GIL delays the loop by up to the switch interval (5 ms by
     # default): make the interpreter hand it over sooner.

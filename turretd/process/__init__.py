@@ -1,0 +1,1 @@
+"""Process composition: the daemon's process, its control loop with the telemetry process it starts."""
