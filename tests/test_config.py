@@ -3,8 +3,8 @@
 import pytest
 
 from turretd.config import available_presets, load_turret, load_turret_file
+from turretd.config.overrides import with_overrides
 from turretd.errors import ConfigError, UnitError
-from turretd.overrides import with_overrides
 from turretd.units import parse_angle, parse_duration, parse_frequency
 
 GOOD = """

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from turretd.config.overrides import with_overrides
 from turretd.control.build import ControllerChoice
-from turretd.overrides import with_overrides
 from turretd.steptest import StepSpec, run_step
 
 

@@ -23,10 +23,10 @@ import msgspec
 import numpy as np
 
 from .config.load import available_presets, config_dir, decode, load_turret
+from .config.overrides import with_overrides
 from .config.schema import InterpretationConfig, ShipConfig
 from .control.build import ControllerChoice
 from .errors import ConfigError
-from .overrides import with_overrides
 from .steptest import StepResult, StepSpec, run_step
 
 

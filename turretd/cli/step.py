@@ -53,7 +53,7 @@ def step_cmd(obj, offline, endpoints, daemon_name, turret, axis, motor, structur
                   settling_band, as_json, plot)
         return
     duration = 30.0 if duration is None else duration
-    from ..overrides import with_overrides
+    from ..config.overrides import with_overrides
     cfg = with_overrides(load_turret(turret), motor=motor, period_s=period, sea_state=sea_state, seed=seed)
     spec = StepSpec(amplitude, duration, _axes(cfg, axis), settling_band)
     choice = ControllerChoice(structure=structure, controller=controller, kp=kp, ki=ki, kd=kd,

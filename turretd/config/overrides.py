@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import msgspec
 
-from .config.load import load_motor
-from .config.schema import ShipConfig, TurretConfig
-from .errors import ConfigError
+from ..errors import ConfigError
+from .load import load_motor
+from .schema import ShipConfig, TurretConfig
 
 # The paper's simulation 3: sea state "5-6" at 18 kn. Heading: bow-quartering seas (ours).
 DEFAULT_SHIP_SPEED_KN = 18.0
