@@ -28,10 +28,10 @@ CASES = [
 
 def rtf_case(turret: str, structure: str, axes: tuple[str, ...], sea_state, duration: float,
              repeats: int) -> dict:
+    from turretd.analysis.steptest import StepSpec, run_step
     from turretd.config import load_turret
     from turretd.config.overrides import with_overrides
     from turretd.control.build import ControllerChoice
-    from turretd.steptest import StepSpec, run_step
     cfg = with_overrides(load_turret(turret), sea_state=sea_state)
     spec = StepSpec(0.05, duration, axes)
     choice = ControllerChoice(structure=structure)

@@ -15,10 +15,10 @@ from drivers.transports.can_bus import CanTransport
 from plantsim.devices import SimulatedTurret
 from turretd.config.schema import (BusConfig, HilConfig, LoopConfig, MoveConfig, ProfileConfig,
                                    SimConfig)
+from turretd.analysis.metrics import step_metrics
+from turretd.analysis.steptest import StepSpec, run_step
 from turretd.daemon.loop import Daemon
 from turretd.process.daemon import run_daemon
-from turretd.metrics import step_metrics
-from turretd.steptest import StepSpec, run_step
 
 _channels = itertools.count()
 AMP = 0.0872664626

@@ -4,7 +4,7 @@ import control
 import numpy as np
 import pytest
 
-from turretd.metrics import step_metrics
+from turretd.analysis.metrics import step_metrics
 
 
 @pytest.mark.parametrize("zeta,wn", [(0.2, 5.0), (0.5, 10.0), (0.7, 2.0), (1.5, 3.0)])

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from turretd.analysis.steptest import StepSpec, run_step
 from turretd.config.overrides import with_overrides
 from turretd.control.build import ControllerChoice
-from turretd.steptest import StepSpec, run_step
 
 
 def _paper(cfg, controller, motor="A", kp=0.5, ki=1e-4, kd=0.0, duration=5.0):

@@ -12,8 +12,8 @@ import time
 
 import click
 
+from ..analysis.report import fmt
 from ..errors import TurretdError
-from ..report import fmt
 from .options import ANGLE, DURATION
 
 
@@ -324,7 +324,7 @@ def live_step(endpoints, name, axis, amplitude, duration, settling_band, as_json
         r.pop("trace", None)
         _emit(r, as_json)
         return
-    from ..report import ROWS
+    from ..analysis.report import ROWS
     lines = [f"live step on {axis}: {r['amplitude_rad']:g} rad, band ±{settling_band * 100:g} %",
              f"{'metric':<28}{axis:>14}", "-" * 42]
     for key, label, unit, scale in ROWS:

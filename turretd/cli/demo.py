@@ -6,8 +6,8 @@ import json
 
 import click
 
+from ..analysis.report import fmt
 from ..config.load import config_dir
-from ..report import fmt
 
 
 @click.command("demo")

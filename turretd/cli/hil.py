@@ -6,8 +6,8 @@ import sys
 
 import click
 
+from ..analysis.report import fmt
 from ..config.load import load_hil, with_port
-from ..report import fmt
 
 
 def config_option(f):

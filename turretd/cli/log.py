@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ..report import ROWS, fmt
+from ..analysis.report import ROWS, fmt
 
 
 @click.group("log")
@@ -117,7 +117,7 @@ def plot_cmd(file, axis, output):
 @click.option("--json", "as_json", is_flag=True)
 def step_report_cmd(file, axis, as_json):
     """The metrics of every step test recorded on an axis, as the offline step prints them."""
-    from ..metrics import step_metrics
+    from ..analysis.metrics import step_metrics
     from ..telemetry.recording import iter_messages
     steps = []
     for topic, *_, data in iter_messages(file):

@@ -8,8 +8,8 @@ from pathlib import Path
 import click
 import msgspec
 
-from ..paper import Experiment, experiments, load_interpretation, run_experiment, tracking_after
-from ..report import fmt
+from ..analysis.paper import Experiment, experiments, load_interpretation, run_experiment, tracking_after
+from ..analysis.report import fmt
 
 
 def _claim(exp: Experiment) -> tuple[bool | None, str]:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import click
 
+from ..analysis.plant_summary import axis_summary
 from ..config.load import available_presets, config_dir, load_motor, load_turret
-from ..plantsim_info import axis_summary
 
 
 @click.command("presets")

@@ -6,10 +6,10 @@ import json
 
 import click
 
+from ..analysis.report import metrics_table, plot_result, result_json, write_csv
+from ..analysis.steptest import StepSpec, run_step
 from ..config.load import load_turret
 from ..control.build import ControllerChoice
-from ..report import metrics_table, plot_result, result_json, write_csv
-from ..steptest import StepSpec, run_step
 from .options import ANGLE, DURATION, controller_options
 
 

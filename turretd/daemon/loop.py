@@ -35,7 +35,7 @@ from turretd.config.schema import AxisConfig, HilConfig
 from turretd.control.build import ControllerChoice, build_axis_controller, rate_limit_rad_s
 from turretd.control.trajectory import HOLD, JOG, ReferenceGenerator
 from turretd.errors import TurretdError
-from turretd.metrics import step_metrics
+from turretd.analysis.metrics import step_metrics
 
 from . import commands as C
 from turretd.control.stop_ramp import DONE, StopRamp

@@ -29,7 +29,7 @@ import msgspec
 
 from ..config.schema import HilConfig
 from ..daemon import commands as C
-from ..metrics import step_metrics
+from ..analysis.metrics import step_metrics
 from .records import FRAME_RECORD, CommandLog, Event, RawFrame, TimingSummary, json_schema, state_struct, unflatten
 from .recording import Recorder
 from .ring import Ring

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from .config.schema import AxisConfig
-from .control.build import rate_limit_rad_s
-from .control.motor_model import MotorModel
+from ..config.schema import AxisConfig
+from ..control.build import rate_limit_rad_s
+from ..control.motor_model import MotorModel
 
 
 def axis_summary(axis: AxisConfig) -> str:

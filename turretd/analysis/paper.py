@@ -22,11 +22,11 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from .config.load import available_presets, config_dir, decode, load_turret
-from .config.overrides import with_overrides
-from .config.schema import InterpretationConfig, ShipConfig
-from .control.build import ControllerChoice
-from .errors import ConfigError
+from ..config.load import available_presets, config_dir, decode, load_turret
+from ..config.overrides import with_overrides
+from ..config.schema import InterpretationConfig, ShipConfig
+from ..control.build import ControllerChoice
+from ..errors import ConfigError
 from .steptest import StepResult, StepSpec, run_step
 
 

@@ -14,9 +14,9 @@ import numpy as np
 from plantsim.axis import CURRENT, VOLTAGE
 from plantsim.turret import TurretPlant
 
-from .config.schema import TurretConfig
-from .control.axis import AxisController
-from .control.build import ControllerChoice, build_axis_controller
+from ..config.schema import TurretConfig
+from ..control.axis import AxisController
+from ..control.build import ControllerChoice, build_axis_controller
 from .metrics import StepMetrics, diverged_metrics, step_metrics
 
 DIVERGED_ABS = 1e9  # a state beyond this (in rad, V or A) counts as divergence
