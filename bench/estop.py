@@ -23,7 +23,7 @@ import threading
 import time
 
 from turretd.config.load import config_dir
-from turretd.hil_demo import _await_ready, _stop, free_port
+from turretd.harness.hil_demo import free_port, stop_process, wait_until_ready
 
 CLI = [sys.executable, "-m", "turretd.cli.main"]
 
@@ -99,7 +99,7 @@ def run(repeats: int = 10, flood: int = 2000) -> dict:
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         daemon = None
         try:
-            _await_ready(sim, 90)
+            wait_until_ready(sim, 90)
             daemon = subprocess.Popen([*CLI, "run", "--config", cfg, "--port", str(port), "--no-record",
                                        "--zenoh-listen", ep], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       text=True, start_new_session=True)
@@ -154,7 +154,7 @@ def run(repeats: int = 10, flood: int = 2000) -> dict:
                     daemon.wait(20)
                 except subprocess.TimeoutExpired:
                     os.killpg(daemon.pid, signal.SIGKILL)
-            _stop(sim)
+            stop_process(sim)
 
     def summary(xs, key):
         v = [x[key] for x in xs if x[key] is not None]

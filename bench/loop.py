@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from turretd.config.load import config_dir
-from turretd.hil_demo import _await_ready, _stop, free_port
+from turretd.harness.hil_demo import free_port, stop_process, wait_until_ready
 
 
 def cyclictest(rate_hz: float, duration_s: float) -> dict | None:
@@ -93,13 +93,13 @@ def loop_case(rate_hz: float, duration_s: float, telemetry_too: bool = False,
                                 "--port", str(port), "--realtime"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
-            _await_ready(sim, 30)
+            wait_until_ready(sim, 30)
             time.sleep(0.5)
             ct = cyclictest(rate_hz, duration_s)
             r = _daemon(cfg, port, tmp, duration_s, telemetry=False)
             on = _daemon(cfg, port, tmp, duration_s, telemetry=True) if telemetry_too else None
         finally:
-            _stop(sim)
+            stop_process(sim)
     ratio = (r["loop"]["lateness_us"]["p99"] / ct["p99"]) if ct and ct.get("p99") else None
     out = {"rate_hz": rate_hz, "duration_s": duration_s, "lateness_us": r["loop"]["lateness_us"],
            "cyclictest_lateness_us": ct, "p99_ratio_to_cyclictest": ratio,

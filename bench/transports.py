@@ -49,7 +49,7 @@ def remote(n: int = 20000) -> float:
     """One process through the python-can-remote hub and back: sender and receiver are both clients."""
     from plantsim.hub import RemoteHub
     from turretd.config.schema import BusConfig, HubConfig
-    from turretd.hil_demo import free_port
+    from turretd.harness.hil_demo import free_port
     port = free_port()
     hub = RemoteHub(HubConfig(port=port), BusConfig(interface="virtual", channel=f"bench-hub-{port}"))
     hub.start()

@@ -11,7 +11,7 @@ import time
 import pytest
 
 from turretd.config.load import ConfigError, config_dir, load_hil
-from turretd.hil_demo import _await_ready, _stop, free_port
+from turretd.harness.hil_demo import free_port, stop_process, wait_until_ready
 
 CLI = [sys.executable, "-m", "turretd.cli.main"]
 
@@ -60,7 +60,7 @@ def test_observers_watch_operators_command_strangers_cannot_connect(tmp_path):
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     daemon = None
     try:
-        _await_ready(sim, 60)
+        wait_until_ready(sim, 60)
         daemon = subprocess.Popen([*CLI, "run", "--config", cfg, "--port", str(port), "--no-profile",
                                    "--zenoh-listen", ep, "--no-record"],
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -114,8 +114,8 @@ def test_observers_watch_operators_command_strangers_cannot_connect(tmp_path):
         assert st["axes"]["az"]["state"] == "estop" and st["axes"]["el"]["state"] == "estop"
     finally:
         if daemon is not None:
-            _stop(daemon)
-        _stop(sim)
+            stop_process(daemon)
+        stop_process(sim)
 
 
 @pytest.mark.parametrize("access, key", [

@@ -15,10 +15,10 @@ from collections import deque
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-import turretd.campaign as campaign
+import turretd.harness.campaign as campaign
 from turretd.control.build import rate_limit_rad_s
-from turretd.cosim import CoSim
 from turretd.daemon import commands as C
+from turretd.harness.cosim import CoSim
 
 CFG = campaign._config(campaign.default_base(), None)
 PERIOD = CFG.turret.period_s

@@ -84,7 +84,7 @@ def test_non_loopback_hub_is_refused_unless_allowed(tmp_path):
 
 def test_demo_with_the_gyros_on_a_serial_line(tmp_path):
     text = (config_dir() / "hil-serial.toml").read_text()
-    from turretd.hil_demo import free_port
+    from turretd.harness.hil_demo import free_port
     port = free_port()
     text = text.replace("54702", str(port)).replace("duration_s = 5.0", "duration_s = 3.0")
     text = text.replace('turret = "geared-50kg"', f'turret = "{config_dir() / "turrets" / "geared-50kg.toml"}"')
@@ -110,7 +110,7 @@ def test_a_fault_injected_while_the_axis_moves_is_detected_and_stops_the_axis(tm
 
     from plantsim.inject_endpoint import send_injection
     from turretd.client import Client
-    from turretd.hil_demo import _await_ready, _stop, free_port
+    from turretd.harness.hil_demo import free_port, stop_process, wait_until_ready
     cfg = _short_config(tmp_path, False)
     port, zport = free_port(), free_port()
     cli = [sys.executable, "-m", "turretd.cli.main"]
@@ -118,7 +118,7 @@ def test_a_fault_injected_while_the_axis_moves_is_detected_and_stops_the_axis(tm
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     daemon = None
     try:
-        _await_ready(sim, 90)
+        wait_until_ready(sim, 90)
         daemon = subprocess.Popen([*cli, "run", "--config", cfg, "--port", str(port), "--realtime", "--no-record",
                                    "--zenoh-listen", f"tcp/127.0.0.1:{zport}"],
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
@@ -164,7 +164,7 @@ def test_a_fault_injected_while_the_axis_moves_is_detected_and_stops_the_axis(tm
     finally:
         if daemon is not None and daemon.poll() is None:
             os.killpg(daemon.pid, signal.SIGKILL)
-        _stop(sim)
+        stop_process(sim)
 
 
 def test_the_soak_command_runs_both_processes_and_reports_every_watchdog():

@@ -9,8 +9,6 @@ import pytest
 
 from drivers.protocol import catalogue
 from plantsim.faults import FaultInjector
-from turretd.campaign import default_base, run_campaign
-from turretd.cosim import CoSim
 from turretd.config.load import config_dir, load_hil
 from turretd.config.schema import HilConfig, InjectionConfig, LimitsConfig, LoopConfig, SimConfig
 from turretd.daemon import commands as C
@@ -18,6 +16,8 @@ from turretd.daemon.faults import SPECS, markdown
 from turretd.daemon.guards import AxisGuard, LeakyBucket, nearest_equivalent, unwrap
 from turretd.daemon.lifecycle import ENABLED, ESTOP, FAULT, IDLE, Lifecycle
 from turretd.errors import ConfigError
+from turretd.harness.campaign import default_base, run_campaign
+from turretd.harness.cosim import CoSim
 
 
 # -- lifecycle ---------------------------------------------------------------------------
@@ -229,7 +229,7 @@ def test_scripted_injections_load_from_the_config_and_name_a_bad_axis(tmp_path):
 
 def test_runtime_injection_over_udp_is_validated():
     from plantsim.inject_endpoint import InjectEndpoint, send_injection
-    from turretd.hil_demo import free_port
+    from turretd.harness.hil_demo import free_port
     fi = FaultInjector(["az", "el"])
     port = free_port()
     ep = InjectEndpoint("127.0.0.1", port, fi, lambda: 1.25)
@@ -303,7 +303,7 @@ def test_the_inject_command_reaches_a_running_simulator_and_needs_its_endpoint(t
     from plantsim.inject_endpoint import InjectEndpoint
     from turretd.cli.main import cli
     from turretd.config.load import with_port
-    from turretd.hil_demo import free_port
+    from turretd.harness.hil_demo import free_port
     port = free_port()
     text = (config_dir() / "hil.toml").read_text().replace(
         'turret = "geared-50kg"', f'turret = "{config_dir() / "turrets" / "geared-50kg.toml"}"')
@@ -337,7 +337,7 @@ def test_the_fault_table_command_prints_the_table():
 
 
 def test_the_soak_scans_every_axis_within_its_limits(geared):
-    from turretd.soak import scan_moves
+    from turretd.harness.soak import scan_moves
     moves = scan_moves(geared.axes, 20.0)
     assert {m["axis"] for m in moves} == {"az", "el"}
     el = [m["position_rad"] for m in moves if m["axis"] == "el"]

@@ -14,7 +14,7 @@ import time
 import pytest
 
 from turretd.config.load import config_dir
-from turretd.hil_demo import _await_ready, _stop, free_port
+from turretd.harness.hil_demo import free_port, stop_process, wait_until_ready
 
 CLI = [sys.executable, "-m", "turretd.cli.main"]
 
@@ -32,7 +32,7 @@ def bench(tmp_path):
     port, zport = free_port(), free_port()
     sim = subprocess.Popen([*CLI, "sim", "--config", str(cfg), "--port", str(port), "--realtime"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    _await_ready(sim, 60)
+    wait_until_ready(sim, 60)
     notify = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     notify.bind(str(tmp_path / "notify"))
     notify.settimeout(0.2)
@@ -69,7 +69,7 @@ def bench(tmp_path):
     stop.set()
     th.join(2)
     notify.close()
-    _stop(sim)
+    stop_process(sim)
 
 
 def test_move_through_the_cli_is_seen_in_telemetry_and_in_the_recording(bench):
@@ -166,5 +166,5 @@ def test_sigkill_during_recording_then_recover_and_the_driver_watchdog_cuts_the_
     # time). The recovered file ends no more than the 1 s flush interval (+0.5 s of start-up
     # and scheduling slack) before the kill.
     assert last_t >= ran_s - 1.0 - 0.5, (last_t, ran_s)
-    sim_line = _stop(bench["sim"])
+    sim_line = stop_process(bench["sim"])
     assert "watchdog trips [1, 0]" in sim_line  # az was driven when the host died; el was not

@@ -45,7 +45,7 @@ def test_only_bad_heartbeats_do_not_start_the_fault_clock():
 
 def test_the_daemons_heartbeats_are_all_accepted():
     from turretd.config.schema import HilConfig, LoopConfig
-    from turretd.cosim import CoSim
+    from turretd.harness.cosim import CoSim
     cs = CoSim(HilConfig(turret=load_turret("geared-50kg"), loop=LoopConfig(), sim=SimConfig(hub=None)))
     cs.run(1.0)
     assert cs.sim.stats.bad_heartbeats == 0

@@ -9,14 +9,14 @@ import msgspec
 import pytest
 
 from drivers.protocol import catalogue
-from turretd.campaign import _config, default_base
 from turretd.config.schema import InjectionConfig
 from turretd.control.stop_ramp import DONE, StopRamp
-from turretd.cosim import CoSim
 from turretd.daemon import commands as C
 from turretd.daemon.arming import StreamArming
 from turretd.daemon.lifecycle import ESTOP, FAULT, IDLE, STOPPING, Lifecycle
-from turretd.hil_demo import verdict
+from turretd.harness.campaign import _config, default_base
+from turretd.harness.cosim import CoSim
+from turretd.harness.hil_demo import verdict
 
 
 def _cs(injections=(), **loop) -> CoSim:
@@ -63,7 +63,7 @@ def test_the_loop_arms_every_stream_before_an_axis_leaves_starting():
 def test_errors_queued_before_arming_are_not_faults():
     """The reader saw a burst of counter gaps before the loop ran (a busy first start): the
     loop counts them apart and arms the stream; no link_errors fault."""
-    from turretd.cosim import CoSim as _C
+    from turretd.harness.cosim import CoSim as _C
     base = _config(default_base(), None)
     cs = _C.__new__(_C)
     # Build the co-simulation by hand so that frames pile up before the loop's first cycle.

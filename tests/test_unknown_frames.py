@@ -4,7 +4,7 @@ reply under ``loop.unknown_frames`` and in the run's result."""
 from drivers.protocol import catalogue
 from turretd.config import load_turret
 from turretd.config.schema import HilConfig, LoopConfig, SimConfig
-from turretd.cosim import CoSim
+from turretd.harness.cosim import CoSim
 
 
 def test_unknown_frames_are_counted_in_status_and_result():

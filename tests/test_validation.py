@@ -13,11 +13,11 @@ import threading
 import msgspec
 import pytest
 
-import turretd.campaign as campaign
+import turretd.harness.campaign as campaign
 from turretd.control.trajectory import ReferenceGenerator
-from turretd.cosim import CoSim
 from turretd.daemon import commands as C
 from turretd.daemon import validate as V
+from turretd.harness.cosim import CoSim
 
 INF, NAN = float("inf"), float("nan")
 

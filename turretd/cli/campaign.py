@@ -26,8 +26,8 @@ def campaign_cmd(config_path, only, as_json):
     """Inject every kind of fault into the simulated devices (or stop the daemon) while both
     axes move, one scenario at a time in simulated time, and report what the daemon did.
     Exit 1 unless every fault was detected and left the motor safe."""
-    from ..campaign import run_campaign
     from ..config.load import config_dir, load_hil
+    from ..harness.campaign import run_campaign
     r = run_campaign(load_hil(config_path or str(config_dir() / "hil.toml")), list(only))
     if as_json:
         click.echo(json.dumps(r, default=float))

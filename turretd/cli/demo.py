@@ -23,7 +23,7 @@ def demo_cmd(config_path, lockstep, timeout_s, record_dir, as_json):
     """Start the simulator and the daemon as two processes on a cross-process virtual CAN bus,
     step both axes, print the metrics, and stop both. Exit 0 only if every axis settled
     without a fault; 1 otherwise, with the reasons on stderr."""
-    from ..hil_demo import run_demo, verdict
+    from ..harness.hil_demo import run_demo, verdict
     config = config_path or str(config_dir() / "hil.toml")
     result = run_demo(config, lockstep, timeout_s, record_dir=record_dir)
     problems = verdict(result)
@@ -62,7 +62,7 @@ def _fail_on(problems: list[str]) -> None:
 def soak_cmd(config_path, duration_s, as_json):
     """A long real-time HIL run of a scanning turret with the default watchdogs: it must
     raise no fault. Prints how close each watchdog came to its level. Exit 1 on a fault."""
-    from ..soak import run_soak
+    from ..harness.soak import run_soak
     r = run_soak(config_path or str(config_dir() / "hil.toml"), duration_s)
     if as_json:
         click.echo(json.dumps(r, default=float))

@@ -18,7 +18,7 @@ import tempfile
 import threading
 from pathlib import Path
 
-from .errors import TurretdError
+from ..errors import TurretdError
 
 
 def free_port() -> int:
@@ -42,7 +42,7 @@ def run_demo(config: str, lockstep: bool, timeout_s: float = 120.0, port: int | 
         sim = subprocess.Popen(_cmd("sim", "--config", config, "--port", str(port), mode),
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         try:
-            ready = _await_ready(sim, min(90.0, timeout_s))   # a cold first run compiles the physics
+            ready = wait_until_ready(sim, min(90.0, timeout_s))   # a cold first run compiles the physics
             telemetry = ["--zenoh-listen", f"tcp/127.0.0.1:{free_port()}"]
             telemetry += ["--record-dir", record_dir] if record_dir else ["--no-record"]
             daemon = subprocess.run(_cmd("run", "--config", config, "--port", str(port), mode, "--profile",
@@ -58,7 +58,7 @@ def run_demo(config: str, lockstep: bool, timeout_s: float = 120.0, port: int | 
         except subprocess.TimeoutExpired as err:
             raise TurretdError(f"the daemon did not finish within {timeout_s:g} s") from err
         finally:
-            sim_out = _stop(sim)
+            sim_out = stop_process(sim)
     result["transport"] = result.get("transport_name")
     result["simulator"] = {"ready": ready, "stopped": sim_out}
     return result
@@ -77,7 +77,7 @@ def verdict(result: dict) -> list[str]:
     return problems
 
 
-def _await_ready(proc: subprocess.Popen, timeout_s: float) -> str:
+def wait_until_ready(proc: subprocess.Popen, timeout_s: float) -> str:
     lines: list[str] = []
     got = threading.Event()
 
@@ -96,7 +96,7 @@ def _await_ready(proc: subprocess.Popen, timeout_s: float) -> str:
     return lines[-1]
 
 
-def _stop(proc: subprocess.Popen) -> str:
+def stop_process(proc: subprocess.Popen) -> str:
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
         try:

@@ -1,7 +1,7 @@
 """The fault campaign: every kind of injected fault against a moving turret, one at a time.
 
 Each scenario runs the real daemon against the real simulator devices, co-simulated tick
-by tick in simulated time (:class:`turretd.cosim.CoSim`): deterministic, and far faster
+by tick in simulated time (:class:`turretd.harness.cosim.CoSim`): deterministic, and far faster
 than real time. Both axes are moving when the
 fault is injected at ``T_INJECT``. The daemon's fault events go to an MCAP file through
 the same :class:`turretd.telemetry.recording.Recorder` the telemetry process uses, and the
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import msgspec
 
 from turretd.config.schema import HilConfig, InjectionConfig, LoopConfig, ProfileConfig, SimConfig
-from turretd.cosim import CoSim
+from turretd.harness.cosim import CoSim
 from turretd.daemon import commands as C
 from turretd.daemon.loop import NullPort
 from turretd.telemetry.records import Event

@@ -1,6 +1,6 @@
 """The soak test: a long real-time HIL run of a moving turret that must raise no fault.
 
-Simulator and daemon run as separate processes (as :func:`turretd.hil_demo.run_demo`),
+Simulator and daemon run as separate processes (as :func:`turretd.harness.hil_demo.run_demo`),
 with telemetry and recording on and the default watchdog levels, while both axes scan back
 and forth. The result says whether any fault was latched and how close each watchdog came
 to its level: the longest silence of each stream in cycles, the fullest the loop-overrun
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import tempfile
 
-from .config.load import load_hil
+from ..config.load import load_hil
 from .hil_demo import run_demo
 
 
