@@ -29,7 +29,7 @@ CLI = [sys.executable, "-m", "turretd.cli.main"]
 
 
 def _client(ep: str):
-    from turretd.client import Client
+    from turretd.telemetry.client import Client
     return Client([ep])
 
 

@@ -109,8 +109,8 @@ def test_a_fault_injected_while_the_axis_moves_is_detected_and_stops_the_axis(tm
     import time
 
     from plantsim.inject_endpoint import send_injection
-    from turretd.client import Client
     from turretd.harness.hil_demo import free_port, stop_process, wait_until_ready
+    from turretd.telemetry.client import Client
     cfg = _short_config(tmp_path, False)
     port, zport = free_port(), free_port()
     cli = [sys.executable, "-m", "turretd.cli.main"]

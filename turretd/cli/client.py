@@ -29,7 +29,7 @@ def client_options(f):
 
 
 def _client(endpoints, name, user=None, password_file=None):
-    from ..client import Client
+    from ..telemetry.client import Client
     password = open(password_file).read().strip() if password_file else None
     return Client(list(endpoints) or None, name, user=user, password=password)
 

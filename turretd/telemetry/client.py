@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from .errors import TurretdError
-from .telemetry.service import zenoh_config
+from ..errors import TurretdError
+from .service import zenoh_config
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
