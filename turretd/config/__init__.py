@@ -1,4 +1,4 @@
-"""Typed configuration: one schema (:mod:`.schema`), one loader (:mod:`.load`)."""
+"""Typed configuration: one schema (:mod:`.schema`), one loader (:mod:`.load`), overrides (:mod:`.overrides`)."""
 
 from .load import available_presets, config_dir, load_hil, load_motor, load_turret, load_turret_file
 from .schema import (AdaptiveConfig, AxisConfig, ControlConfig, DriverConfig, EncoderConfig,
