@@ -49,7 +49,7 @@ def remote(n: int = 20000) -> float:
     """One process through the python-can-remote hub and back: sender and receiver are both clients."""
     from plantsim.hub import RemoteHub
     from turretd.config.schema import BusConfig, HubConfig
-    from turretd.hil_demo import free_port
+    from turretd.harness.hil_demo import free_port
     port = free_port()
     hub = RemoteHub(HubConfig(port=port), BusConfig(interface="virtual", channel=f"bench-hub-{port}"))
     hub.start()
@@ -94,7 +94,7 @@ def cold_vs_warm_us(n: int = 400) -> dict:
 
     from turretd.config import load_turret
     from turretd.control.build import build_axis_controller
-    from turretd.daemon.timing import abs_sleep
+    from turretd.timing import abs_sleep
     try:
         dma = open("/dev/cpu_dma_latency", "wb", buffering=0)
         dma.write(struct.pack("i", 0))
