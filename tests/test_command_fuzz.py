@@ -82,9 +82,10 @@ def _send(cs, verb, payload, snap: list):
         cmd = C.parse(verb, payload)
     except ValueError as err:
         assert isinstance(err, C.CommandError) and str(err) and err.field
-        snap.append(_snapshot(cs))
+        snap += [_snapshot(cs), [a.generator.rate for a in cs.daemon.axes]]
         return C.refuse(str(err), err.field), None
-    return cs.step(command=cmd, before_command=lambda: snap.append(_snapshot(cs))), cmd
+    return cs.step(command=cmd, before_command=lambda: snap.extend(
+        [_snapshot(cs), [a.generator.rate for a in cs.daemon.axes]])), cmd
 
 
 def _snapshot(cs):
@@ -129,7 +130,7 @@ def _run(schedule):
             _, (verb, payload) = queue.pop(0)
             snap = []
             reply, cmd = _send(cs, verb, payload, snap)
-            before = snap[0]
+            before, ref_rates = snap[0], snap[1]
             assert isinstance(reply, dict) and isinstance(reply["ok"], bool) and (reply["ok"] or reply["reason"])
             event(f"{verb} {'accepted' if reply['ok'] else 'refused'}")
             if not reply["ok"]:
@@ -137,7 +138,10 @@ def _run(schedule):
             elif verb != "stop":
                 j = next(i for i, a in enumerate(axes) if a.name == cmd.axis)
                 # how far from the target the axis is now, and how far it may coast on
-                here, v = plant.axes[j].position_rad, abs(plant.axes[j].position_rad - history[-1][j]) / PERIOD
+                # the axis's rate, or the reference's when that is ahead (a move that takes over a
+                # jog starts from the reference's rate, and decelerates at the asked acceleration)
+                here = plant.axes[j].position_rad
+                v = max(abs(here - history[-1][j]) / PERIOD, abs(ref_rates[j]))
                 acc = getattr(cmd, "accel_rad_s2", None) or lim[j].accel_max_rad_s2
                 if verb == "move":
                     aim[j] = ("to", reply["target_rad"], abs(here - reply["target_rad"]) + v * v / (2 * acc))
