@@ -118,6 +118,11 @@ class ReadingGuard:
         return REJECTED
 
     @property
+    def rejecting(self) -> bool:
+        """The latest reading was rejected (and none accepted since)."""
+        return self._cand_run > 0
+
+    @property
     def resync_due(self) -> bool:
         return self._cand_run >= self.resync_frames
 

@@ -44,6 +44,7 @@ from turretd.errors import TurretdError
 from turretd.analysis.metrics import step_metrics
 
 from . import commands as C
+from . import validate as V
 from turretd.control.stop_ramp import DONE, StopRamp
 
 from .arming import StreamArming, error_total
@@ -226,6 +227,7 @@ class Daemon:
         self.stops: list[dict] = []             # every controlled stop: start, outcome, positions
         self._can_based = False                 # the CAN error-frame bucket has its baseline
         self._trusted_quiet_max = stale_cycles(cfg.loop.ss1_sensor_quiet_max_s, cfg.loop)
+        self._standstill_rad_s = cfg.loop.ss1_standstill_rad_s
         self._link_lost = False                 # command_link_lost latched
         self.on_armed = None                    # called once, from the loop, when every stream is armed
 
@@ -572,7 +574,7 @@ class Daemon:
                 ax.window_quiet[i] = quiet[j]
             if quiet[j] >= limit:
                 self._latch(ax, f"stale_{name}", f"stale {name}: no new reading for {quiet[j]} cycles "
-                                                 f"({1e3 * quiet[j] * dt:.0f} ms of loop time)", lost=name)
+                                                 f"({1e3 * quiet[j] * self.period_s:.0f} ms of cycles run)", lost=name)
         rate = ax.gyro_guard.last
         ax.enc_pred += rate * dt
         raw = ax.enc_guard.last
@@ -588,7 +590,7 @@ class Daemon:
             ax.window_ticks += ticks
             ax.enc_counter = ax.enc_guard.counter
         ax.position = pos
-        ax.still_cycles = ax.still_cycles + 1 if abs(ax.enc_rate) < self.cfg.loop.ss1_standstill_rad_s else 0
+        ax.still_cycles = ax.still_cycles + 1 if abs(ax.enc_rate) < self._standstill_rad_s else 0
         # Gyro against encoder, by the devices' sample counters (not the loop's timing):
         # each gyro sample stands for the ticks since the previous one.
         if fresh[1]:
@@ -795,7 +797,6 @@ class Daemon:
         if verb in ("move", "rate", "step", "gains"):
             # Every field against the axis's limits and state (turretd.daemon.validate):
             # refused with the field, never clipped.
-            from . import validate as V
             # A step's reference is where the step goes, not where the axis is: a move or jog
             # that takes over starts from where the axis is (checked so, then rebased).
             gen = (V.GeneratorView(ax.position, ax.position, HOLD, ax.gyro_guard.last)
@@ -872,7 +873,7 @@ class Daemon:
         if f.code in ("stale_gyro", "no_readings") and (gyro is None or now - gyro[1] > stale):
             return "the gyro is still silent"
         for name, guard in (("encoder", ax.enc_guard), ("gyro", ax.gyro_guard)):
-            if f.code in (f"stale_{name}", "link_errors", "sensor_mismatch") and guard._cand_run:
+            if f.code in (f"stale_{name}", "link_errors", "sensor_mismatch") and guard.rejecting:
                 return f"the {name}'s latest readings are still implausible (rejected)"
         if f.code == "command_link_lost" and self._link_lost:
             return "the command link is still down: restart the daemon"

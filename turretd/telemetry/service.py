@@ -33,6 +33,7 @@ from ..daemon import commands as C
 from ..analysis.metrics import step_metrics
 from .records import FRAME_RECORD, CommandLog, Event, RawFrame, TimingSummary, json_schema, state_struct, unflatten
 from .recording import Recorder
+from .port import SAFETY_VERBS   # a worker of their own here, first at the loop there
 from .ring import Ring
 
 
@@ -63,8 +64,7 @@ def zenoh_config(listen: list[str], connect: list[str], mode: str = "peer", user
 
 
 READ_ONLY_VERBS = ("status", "faults", "config")
-SAFETY_VERBS = frozenset(("estop", "disable", "stop"))   # a worker of their own: never behind a flood
-COALESCED_VERBS = frozenset(("status", "faults", "config"))   # waiting together: one loop request
+COALESCED_VERBS = frozenset(READ_ONLY_VERBS)   # waiting together: one loop request
 
 
 def acl_rules(access) -> dict:
