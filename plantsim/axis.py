@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import math
 
+import msgspec
+
 from drivers.protocol import DriveMode
 from turretd.config.schema import DriverConfig, MechanicsConfig, MotorConfig
 from turretd.control.motor_model import MotorModel
@@ -41,8 +43,15 @@ class AxisPlant:
 
     def __init__(self, motor: MotorConfig, mech: MechanicsConfig, driver: DriverConfig,
                  physics_dt_s: float, limits: bool = True):
-        self.model = MotorModel.from_config(motor, mech)
         self.dt = physics_dt_s
+        self._motor, self._driver, self._limits = motor, driver, limits
+        self.mechanics = mech
+        self._configure(mech)
+        self.reset()
+
+    def _configure(self, mech: MechanicsConfig) -> None:
+        motor, driver, limits, physics_dt_s = self._motor, self._driver, self._limits, self.dt
+        self.model = MotorModel.from_config(motor, mech)
         m = self.model
         n = mech.gear_ratio
         self.gear_ratio = n
@@ -66,7 +75,15 @@ class AxisPlant:
         a, bd = self._ad, self._bd
         self._params = (a[0], a[1], a[3], a[4], a[6], a[7], bd[0], bd[1], bd[2], bd[3], bd[4], bd[5],
                         self._stuck[0], self._stuck[1], self.voltage_limit_v, self._kt, self.current_kp, self.current_ki * physics_dt_s, self.current_limit_a)
-        self.reset()
+
+    def set_load_inertia(self, load_inertia_kg_m2: float) -> None:
+        """Change the load's inertia (load side) from now on, the state kept: a payload
+        mounted or taken off mid-run, which the controller is not told of."""
+        if not load_inertia_kg_m2 >= 0:
+            raise ValueError(f"load inertia must be >= 0, got {load_inertia_kg_m2}")
+        # The motor's angle and rate are the state; the load moves with them (rigid gear).
+        self.mechanics = msgspec.structs.replace(self.mechanics, load_inertia_kg_m2=load_inertia_kg_m2)
+        self._configure(self.mechanics)
 
     def reset(self, position_rad: float = 0.0) -> None:
         self.i = 0.0

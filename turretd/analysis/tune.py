@@ -100,12 +100,22 @@ class Tuning:
     position_bandwidth_hz: float
 
 
-def tune(model: LoopModel, pm_deg: float = PHASE_MARGIN_DEG, gm_db: float = GAIN_MARGIN_DB) -> Tuning:
-    """The highest rate-loop bandwidth, then the highest position crossover, with both margins."""
+def tune(model: LoopModel, pm_deg: float = PHASE_MARGIN_DEG, gm_db: float = GAIN_MARGIN_DB,
+         rate_bandwidth_hz: float | None = None) -> Tuning:
+    """The highest rate-loop bandwidth, then the highest position crossover, with both margins.
+    ``rate_bandwidth_hz``: the rate loop at that bandwidth instead (e.g. the configured one, to
+    keep its noise), refused if it lacks the margins; the position loop designed on it."""
     w = _grid(model)
     best = None
     nyquist_hz = 0.5 / model.period_s
-    for f in np.geomspace(2.0, 0.45 * nyquist_hz, 160):
+    if rate_bandwidth_hz is not None:
+        kp, ki = rate_design(model, 2 * math.pi * rate_bandwidth_hz)
+        pm, gm, _ = margins(rate_loop(model, kp, ki, w), w)
+        if not (pm >= pm_deg and gm >= gm_db):
+            raise ValueError(f"a rate loop of {rate_bandwidth_hz:.4g} Hz has {pm:.1f}° and {gm:.1f} dB of margin, "
+                             f"below {pm_deg:g}° and {gm_db:g} dB")
+        best = (float(rate_bandwidth_hz), kp, ki, pm, gm)
+    for f in (np.geomspace(2.0, 0.45 * nyquist_hz, 160) if best is None else ()):
         kp, ki = rate_design(model, 2 * math.pi * f)
         pm, gm, _ = margins(rate_loop(model, kp, ki, w), w)
         if pm >= pm_deg and gm >= gm_db:

@@ -163,6 +163,22 @@ class RateLoopConfig(_Base, kw_only=True):
                                    "no-load speed at the voltage limit") | None = None
 
 
+class InertiaAdaptationConfig(_Base, kw_only=True):
+    """Online estimation of the axis's inertia and friction (recursive least squares of its
+    torque balance, turretd.control.inertia_estimate), scaling the rate loop's gains and the
+    acceleration feed-forward by the estimated inertia. Cascade, pid and kalman-pi laws."""
+
+    enabled: _d(bool, "estimate the inertia online and scale the rate loop by it [flag]") = False
+    filter_hz: _f(gt=0, desc="bandwidth of the low-pass filter every signal of the torque "
+                             "balance goes through [Hz]; below a quarter of the loop rate") = 10.0
+    forgetting: _f(gt=0, hi=1, desc="forgetting factor per estimating sample (1 = none; 0.999 "
+                                    "remembers about 200 samples: the accelerating part of one move) [1]") = 0.995
+    accel_min_rad_s2: _f(gt=0, desc="the estimate moves only while the filtered acceleration is "
+                                    "at least this [rad/s²]") = 1.0
+    ratio_min: _f(gt=0, hi=1, desc="lowest estimate, as a fraction of the configured inertia [1]") = 0.5
+    ratio_max: _f(1, desc="highest estimate, as a multiple of the configured inertia [1]") = 3.0
+
+
 class ControlConfig(_Base, kw_only=True):
     """Controller of one axis."""
 
@@ -187,6 +203,10 @@ class ControlConfig(_Base, kw_only=True):
     friction_feedforward: _d(bool, "cascade, pid and kalman-pi laws: the configured friction "
                              "(Coulomb, viscous) at the reference's rate and the unbalance at the "
                              "position, as a current, are added to the rate loop's output [flag]") = False
+    inner_anti_windup: _d(bool, "cascade, pid and kalman-pi laws: while the rate loop's current is "
+                          "at its limit, the position law's integral does not advance in that "
+                          "direction [flag]") = False
+    inertia_adaptation: InertiaAdaptationConfig = InertiaAdaptationConfig()
 
 
 class LimitsConfig(_Base, kw_only=True):

@@ -38,19 +38,24 @@ STRUCTURES = ("paper", "cascade")
 class AxisController:
     __slots__ = ("structure", "law", "feedback", "rate_loop", "error", "position_output",
                  "command", "filtered_position", "rate_feedforward", "rate_command_limit",
-                 "inertia_feedforward", "friction_feedforward")
+                 "inertia_feedforward", "friction_feedforward", "adaptation", "inner_anti_windup")
 
     def __init__(self, structure: str, law: PositionLaw, feedback: FeedbackFilter,
                  rate_loop: RatePI | None = None, rate_feedforward: bool = False,
                  rate_command_limit: float | None = None, inertia_feedforward=None,
-                 friction_feedforward=None):
+                 friction_feedforward=None, adaptation=None, inner_anti_windup: bool = False):
         """``rate_feedforward`` (cascade): the reference's own rate is added to the law's rate
         command, the sum held within ``rate_command_limit`` [rad/s]. ``inertia_feedforward``
         (cascade): an object whose ``current(accel_rad_s2)`` is the current [A] that
         accelerates the axis so (:class:`turretd.control.los_loop.InertiaFeedForward`);
         ``friction_feedforward`` (cascade): one whose ``current(rate_rad_s, angle_rad)`` is the
         current that overcomes the joint's friction and unbalance at the reference's rate
-        (:class:`turretd.control.los_loop.FrictionFeedForward`)."""
+        (:class:`turretd.control.los_loop.FrictionFeedForward`). ``adaptation`` (cascade): an
+        :class:`turretd.control.inertia_estimate.InertiaAdaptation` on ``rate_loop``, given
+        each period the current commanded the period before, the rate and the position.
+        ``inner_anti_windup`` (cascade): while the rate loop's output is at its limit, the
+        position law's integral does not advance in that direction (the law's
+        ``inner_limit``)."""
         if structure not in STRUCTURES:
             raise ValueError(f"structure must be one of {STRUCTURES}, got {structure!r}")
         if (structure == "cascade") != (rate_loop is not None):
@@ -63,6 +68,8 @@ class AxisController:
         self.rate_command_limit = rate_command_limit
         self.inertia_feedforward = inertia_feedforward if rate_loop is not None else None
         self.friction_feedforward = friction_feedforward if rate_loop is not None else None
+        self.adaptation = adaptation if rate_loop is not None else None
+        self.inner_anti_windup = inner_anti_windup and rate_loop is not None and hasattr(law, "inner_limit")
         self.reset()
 
     @property
@@ -83,10 +90,15 @@ class AxisController:
         self.filtered_position = y
         e = reference_rad - y
         self.error = e
+        rl = self.rate_loop
+        if self.inner_anti_windup:
+            self.law.inner_limit = (1.0 if rl.output > 0 else -1.0) if rl.saturated else 0.0
         u = self.law.update(e, rate_rad_s, dt_s)
         self.position_output = u
-        rl = self.rate_loop
         if rl is not None:
+            ad = self.adaptation
+            if ad is not None:
+                ad.observe(self.command, rate_rad_s, position_rad)
             if self.rate_feedforward and reference_rate_rad_s:
                 u += reference_rate_rad_s
                 lim = self.rate_command_limit

@@ -112,7 +112,26 @@ def build_axis_controller(axis: AxisConfig, period_s: float,
     feedforward = c.rate_feedforward and kind in ("pid", "kalman-pi")
     inertia = inertia_ff(axis) if c.accel_feedforward and kind in ("pid", "kalman-pi") else None
     friction = friction_ff(axis) if c.friction_feedforward and kind in ("pid", "kalman-pi") else None
-    return AxisController(structure, law, FeedbackFilter(alpha), rate_loop, feedforward, limit, inertia, friction)
+    adaptation = None
+    if rate_loop is not None and c.inertia_adaptation.enabled and kind in ("pid", "kalman-pi"):
+        adaptation = inertia_adaptation(axis, period_s, rate_loop)
+        if inertia is not None:
+            inertia = adaptation
+    return AxisController(structure, law, FeedbackFilter(alpha), rate_loop, feedforward, limit, inertia, friction,
+                          adaptation, c.inner_anti_windup and kind in ("pid", "kalman-pi"))
+
+
+def inertia_adaptation(axis: AxisConfig, period_s: float, rate_loop: RatePI):
+    """The online inertia estimate of ``axis`` (``control.inertia_adaptation``), starting from
+    its configured mechanics, scaling ``rate_loop``."""
+    from .inertia_estimate import InertiaAdaptation, InertiaRLS
+    a = axis.control.inertia_adaptation
+    load = inertia_ff(axis)
+    m = axis.mechanics
+    est = InertiaRLS(load.inertia_kg_m2, m.viscous_friction_n_m_s_rad, m.coulomb_friction_n_m, m.unbalance_torque_n_m,
+                     load.newton_metre_per_amp, period_s, a.filter_hz, a.forgetting, a.accel_min_rad_s2,
+                     (a.ratio_min, a.ratio_max))
+    return InertiaAdaptation(est, rate_loop, load.inertia_kg_m2)
 
 
 def build_los_axis(axis: AxisConfig, los, period_s: float, rate_loop: RatePI):
@@ -130,12 +149,16 @@ def axis_rate_max_rad_s(axis: AxisConfig) -> float:
     return axis.limits.rate_max_rad_s or rate_limit_rad_s(axis)
 
 
-def drive_accel_limit(axis: AxisConfig, voltage_headroom: float = 0.9):
+def drive_accel_limit(axis: AxisConfig, voltage_headroom: float = 0.9, current_headroom: float = 0.9,
+                      inertia_source=None):
     """``accel(rate_abs)``: the load's largest acceleration [rad/s²] when speeding up at that
     rate [rad/s], or None (``limits.drive_limited_accel`` off). The current the bridge can
-    push against the back-EMF, ``(headroom·V_max − Ke·N·ω)/R`` within the current limit, as
-    torque, less friction and the unbalance's worst case, over the inertia (rigid-body,
-    load side); ``voltage_headroom`` leaves the current loop room to regulate."""
+    push against the back-EMF, ``(headroom·V_max − Ke·N·ω)/R`` within ``current_headroom``
+    of the current limit, as torque, less friction and the unbalance's worst case, over the
+    inertia (rigid-body, load side); the headrooms leave the current loop and the rate loop
+    room to regulate. ``inertia_source``: an object whose ``inertia_kg_m2`` is read at each
+    call (the online estimate, :class:`turretd.control.inertia_estimate.InertiaAdaptation`)
+    instead of the configured inertia."""
     if not axis.limits.drive_limited_accel:
         return None
     model = MotorModel.from_config(axis.motor, axis.mechanics)
@@ -144,15 +167,16 @@ def drive_accel_limit(axis: AxisConfig, voltage_headroom: float = 0.9):
     inertia, nkt = load.inertia_kg_m2, load.newton_metre_per_amp
     v = voltage_headroom * axis.driver.voltage_limit_v
     r, ke = model.resistance_ohm, model.back_emf_v_s_rad * n
-    i_max = axis.driver.current_limit_a
+    i_max = current_headroom * axis.driver.current_limit_a
     m = axis.mechanics
     drag = m.coulomb_friction_n_m + abs(m.unbalance_torque_n_m)
     viscous = model.damping_n_m_s_rad * n * n
 
     def accel(rate_abs: float) -> float:
         i = min(i_max, (v - ke * rate_abs) / r)
-        return (nkt * i - drag - viscous * rate_abs) / inertia
-    if accel(0.0) <= 0.05 * axis.limits.accel_max_rad_s2:
+        j = inertia if inertia_source is None else inertia_source.inertia_kg_m2
+        return (nkt * i - drag - viscous * rate_abs) / j
+    if (nkt * min(i_max, v / r) - drag) / inertia <= 0.05 * axis.limits.accel_max_rad_s2:
         # By this model the drive can hardly start the axis: a limit at that level would make
         # every move crawl (or never start), so the acceleration limit alone applies, and the
         # following-error guard judges what the axis really does.
@@ -160,12 +184,13 @@ def drive_accel_limit(axis: AxisConfig, voltage_headroom: float = 0.9):
     return accel
 
 
-def reference_generator(axis: AxisConfig, position: float = 0.0):
+def reference_generator(axis: AxisConfig, position: float = 0.0, inertia_source=None):
     """The reference generator of ``axis``: its rate and acceleration limits, and what its
-    drive can give at speed (:func:`drive_accel_limit`)."""
+    drive can give at speed (:func:`drive_accel_limit`, with the inertia of
+    ``inertia_source`` where given: a controller's online estimate)."""
     from .trajectory import ReferenceGenerator
     return ReferenceGenerator(position, axis_rate_max_rad_s(axis), axis.limits.accel_max_rad_s2,
-                              drive_accel_limit(axis))
+                              drive_accel_limit(axis, inertia_source=inertia_source))
 
 
 def friction_ff(axis: AxisConfig):

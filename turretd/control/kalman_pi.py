@@ -18,12 +18,14 @@ from .kalman import ConstantVelocityKalman, KalmanSettings
 class KalmanPI:
     """Eq. 13. ``update(error, rate, dt) -> u``; ``rate`` is not used.
 
-    ``kp`` may be changed between cycles (the adaptive law does).
+    ``kp`` may be changed between cycles (the adaptive law does). ``inner_limit`` (+1, −1 or
+    0, set by the caller before an update): the loop this law commands is at its upper or
+    lower limit, so the sum is not advanced in that direction (cascade anti-windup).
     ``prediction`` holds the last ``ê(n+1|n)``.
     """
 
     __slots__ = ("kp", "ki", "period_s", "output_limit", "anti_windup", "predictor",
-                 "_sum", "saturated", "output", "prediction", "signal")
+                 "_sum", "inner_limit", "saturated", "output", "prediction", "signal")
 
     def __init__(self, kp: float, ki: float, period_s: float, kalman: KalmanSettings,
                  output_limit: float | None = None, anti_windup: bool = False):
@@ -39,6 +41,7 @@ class KalmanPI:
     def reset(self) -> None:
         self.predictor.reset()
         self._sum = 0.0
+        self.inner_limit = 0.0
         self.saturated = False
         self.output = 0.0
         self.prediction = 0.0
@@ -48,6 +51,8 @@ class KalmanPI:
         pred = self.predictor.update(error, dt)
         self.prediction = pred
         inc = pred * (dt / self.period_s)
+        if inc * self.inner_limit > 0:
+            inc = 0.0   # the inner loop is at its limit in this direction: integrating would wind up
         s = self._sum + inc
         signal = pred + self.ki * s
         u = self.kp * signal

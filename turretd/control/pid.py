@@ -21,11 +21,13 @@ class PID:
 
     ``period_s`` is the nominal sample time T: a cycle of length ``dt`` adds
     ``e·dt/T`` to the sum, which is exactly ``e`` at the nominal period.
-    ``rate`` is accepted for a uniform interface and not used.
+    ``rate`` is accepted for a uniform interface and not used. ``inner_limit`` (+1, −1 or 0,
+    set by the caller before an update): the loop this law commands is at its upper or lower
+    limit, so the sum is not advanced in that direction (cascade anti-windup).
     """
 
     __slots__ = ("kp", "ki", "kd", "period_s", "output_limit", "anti_windup",
-                 "_sum", "_e_prev", "saturated", "output")
+                 "_sum", "inner_limit", "_e_prev", "saturated", "output")
 
     def __init__(self, kp: float, ki: float, kd: float, period_s: float,
                  output_limit: float | None = None, anti_windup: bool = False):
@@ -39,12 +41,15 @@ class PID:
 
     def reset(self) -> None:
         self._sum = 0.0
+        self.inner_limit = 0.0
         self._e_prev = 0.0
         self.saturated = False
         self.output = 0.0
 
     def update(self, error: float, rate: float, dt: float) -> float:
         inc = error * (dt / self.period_s)
+        if inc * self.inner_limit > 0:
+            inc = 0.0   # the inner loop is at its limit in this direction: integrating would wind up
         s = self._sum + inc
         u = self.kp * (error + self.ki * s + self.kd * (error - self._e_prev) / dt)
         self._e_prev = error

@@ -118,7 +118,7 @@ def build_axis(k: int, name: str, axis_cfg: AxisConfig, transport, cfg: HilConfi
                          ReadingGuard(lp.gyro_jump_accel_ratio * lim.accel_max_rad_s2 * dev_p,
                                       lp.gyro_jump_margin_rad_s, False, dev_p, lp.resync_frames), Staleness(stale))
     return AxisRuntime(
-        name, k, axis_cfg, dev, ctl, mode, reference_generator(axis_cfg), choice,
+        name, k, axis_cfg, dev, ctl, mode, reference_generator(axis_cfg, inertia_source=ctl.adaptation), choice,
         guard, enc, gyro, Staleness(stale_cycles(lp.feedback_stale_after_s, lp)),
         LinkWatch(lp.link_errors_max, lp.link_errors_window_s),
         RateCrossCheck(dev_p, lp.rate_check_window_s, lp.rate_mismatch_max_rad_s), EncoderRate(ENC_RATE_TAU_S),
