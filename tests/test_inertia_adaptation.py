@@ -107,12 +107,11 @@ def test_adaptation_is_built_only_where_configured():
     assert ctl.adaptation is not None and ctl.inertia_feedforward is ctl.adaptation
 
 
-# The position law designed on the configured rate loops (turretd tune --rate-loop keep): with
-# it the axes settle into 0.1 mrad, so that settling measures the payload and not a creep; the
-# cascade anti-windup keeps the first move after the change (current-limited) from winding up.
-DESIGNED = ["axes.az.control.cascade.kp=50.79", "axes.az.control.cascade.ki=0.005868",
-            "axes.el.control.cascade.kp=63.80", "axes.el.control.cascade.ki=0.007623",
-            "axes.az.control.inner_anti_windup=true", "axes.el.control.inner_anti_windup=true"]
+# The presets' position law is designed on their rate loops (turretd tune --rate-loop keep): it
+# settles into 0.1 mrad, so that settling measures the payload and not a creep; the cascade
+# anti-windup (on by default) keeps the first, current-limited move after the change from
+# winding the position integral up.
+DESIGNED: list[str] = []
 
 
 @pytest.fixture(scope="module")
@@ -184,10 +183,10 @@ def test_the_cascade_anti_windup_holds_the_position_integral_while_the_current_i
         assert law._sum < held
 
 
-def test_the_axis_sets_the_inner_limit_from_its_rate_loop_only_where_configured():
+def test_the_axis_sets_the_inner_limit_from_its_rate_loop_unless_configured_off():
     cfg = load_turret("geared-50kg")
-    on = override_turret(cfg, set_overrides(["axes.az.control.inner_anti_windup=true"]))
-    for c, expect in ((cfg, False), (on, True)):
+    off = override_turret(cfg, set_overrides(["axes.az.control.inner_anti_windup=false"]))
+    for c, expect in ((off, False), (cfg, True)):
         ctl = build_axis_controller(c.axes["az"], c.period_s)
         assert ctl.inner_anti_windup is expect
         for _ in range(50):

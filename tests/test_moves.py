@@ -1,7 +1,8 @@
 """Moves through the daemon in simulated time (co-simulation: the daemon, the bus codecs and
 the simulator in one process): with the reference generator's rate fed forward to the rate
-loop, a move ends at its target; without, the position law alone chases the ramp and the
-axis rests short (issue 12's 2.1 mrad after a 10° move). With its acceleration fed forward
+loop, a move follows its ramp and ends at its target; without, the position law alone chases
+the ramp (with the presets' former hand gains the axis then rested short: issue 12's 2.1 mrad
+after a 10° move). With its acceleration fed forward
 too (times the axis's inertia, as a current), the rate loop needs no error to accelerate the
 axis, and the overshoot the rate feed-forward alone left goes."""
 
@@ -53,7 +54,7 @@ def test_with_the_acceleration_fed_forward_too_a_move_barely_overshoots():
               f"{over * 1e3:.3f} mrad; rate feed-forward only {rest1 * 1e3:.3f}, {follow1 * 1e3:.2f}, "
               f"{over1 * 1e3:.3f}")   # pytest -s
         assert over < 0.15e-3 and follow < 0.3e-3, (over, follow)
-        assert over1 > 0.5e-3 and follow1 > 1.5e-3     # what the acceleration feed-forward removes
+        assert follow1 > 4 * follow     # what the acceleration feed-forward removes: the rate loop's lag
         assert rest < 0.05e-3
 
 
@@ -67,7 +68,10 @@ def test_with_the_rate_fed_forward_a_move_rests_at_its_target():
               f"{over0 * 1e3:.2f}")   # pytest -s
         assert rest < 0.05e-3, rest            # issue 12's goal: ±0.05 mrad of the target
         assert follow < 0.25 * follow0         # the ramp followed, not chased
-        assert rest0 > 0.2e-3, rest0           # the baseline still shows the defect the test is about
+        # The baseline still shows what the test is about: the position law alone chases the
+        # ramp (with the presets' designed gains, and the integral they have, it then ends near
+        # the target too: the old hand gains rested 2.1 mrad short, issue 12).
+        assert follow0 > 3e-3, follow0
 
 
 # -- settled: inside the band for a dwell, not the first instant inside it -----------------

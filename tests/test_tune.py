@@ -65,11 +65,13 @@ def test_a_small_step_on_the_simulator_is_the_predicted_one(designed, geared_mod
 
 
 @pytest.mark.parametrize("axis", ["az", "el"])
-def test_the_designed_gains_end_a_move_nearer_its_target_than_the_configured_ones(designed, geared_module, axis):
+def test_the_designed_gains_end_a_move_nearer_its_target_than_a_hand_tuning(designed, geared_module, axis):
     _, t = designed[axis]
     amp = math.radians(1.0)
     tuned = T.measured_step(T.with_tuning(geared_module, axis, t), axis, amp, 3.0, 1e-4, "move")
-    hand = T.measured_step(geared_module, axis, amp, 3.0, 1e-4, "move")
+    hand = T.measured_step(override_turret(geared_module, [parse_set(f"axes.{axis}.control.cascade.{k}")
+                                                           for k in ("kp=12", "ki=2e-4")]),
+                           axis, amp, 3.0, 1e-4, "move")   # the presets' former hand tuning
     print(axis, "tuned", tuned, "hand", hand)   # pytest -s
     assert tuned["end_error_rad"] < 0.05e-3 and tuned["end_error_rad"] < 0.5 * hand["end_error_rad"]
     assert tuned["overshoot_rad"] < 0.1e-3
@@ -97,3 +99,28 @@ def test_the_cli_prints_the_design_beside_the_configured_gains_and_writes_them(t
     assert res.exit_code == 1 and "runs the 'paper' structure" in res.output
     res = CliRunner().invoke(cli, ["tune", "--offline", "--axis", "az", "--write", str(tmp_path / "no" / "az.toml")])
     assert res.exit_code == 1 and "cannot write" in res.output and "No such file or directory" in res.output
+
+
+def test_keeping_the_rate_loop_designs_the_position_law_alone_and_keeps_the_current_noise(tmp_path, geared_module):
+    from turretd.daemon.validate import kp_max
+    res = CliRunner().invoke(cli, ["tune", "--offline", "--axis", "az", "--rate-loop", "keep", "--json",
+                                   "--write", str(tmp_path / "az.toml")], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.output)
+    c = d["configured"]
+    assert d["rate_loop"] == "keep"
+    assert d["rate_kp_a_per_rad_s"] == pytest.approx(c["rate_kp_a_per_rad_s"])
+    assert d["phase_margin_deg"] >= 45 and d["gain_margin_db"] >= 8
+    assert d["kp"] <= kp_max(geared_module.axes["az"])   # a kP the daemon would take as a command
+    # the current noise is the configured rate loop's
+    assert d["measured_move"]["rms_effort_increment_a"] == pytest.approx(
+        c["measured_move"]["rms_effort_increment_a"], rel=0.1)
+    text = (tmp_path / "az.toml").read_text()
+    control = tomllib.loads(text)["axes"]["az"]["control"]
+    assert "rate" not in control and set(control["cascade"]) == {"kp", "ki"}
+
+
+def test_a_rate_loop_without_its_margins_is_not_kept(designed):
+    model, _ = designed["el"]
+    with pytest.raises(ValueError, match="configured rate loop has"):
+        T.tune(model, rate_gains=T.rate_design(model, 2 * math.pi * 150.0))

@@ -136,9 +136,9 @@ def test_every_malformed_payload_is_refused_with_its_field_and_nothing_moves(cs,
 GAINS = [({"kp": -12}, "kp"), ({"kp": 0}, "kp"), ({"kp": 1e308}, "kp"), ({"kp": 48.0}, "kp"),  # az: ω_r/2 = 47.1
          ({"ki": -1}, "ki"), ({"ki": 1.5}, "ki"), ({"ki": 1e308}, "ki"), ({"kd": -0.1}, "kd"),
          ({"kd": 2.0}, "kd"), ({"controller": "fuzzy"}, "controller"), (b'{"axis": "az", "kp": 1e400}', "kp"),
-         ({"ki": 0.01}, "ki"),                      # az: kP·T/2 = 12 x 1 ms / 2 = 0.006
+         ({"ki": 0.03}, "ki"),                      # az: kP·T/2 = 46.4 x 1 ms / 2 = 0.0232
          ({"kp": 47.0, "ki": 0.03}, "ki"),          # 47 x 1 ms / 2 = 0.0235
-         ({"kp": 0.1}, "kp"),                       # the configured ki 2e-4 is then above 0.1 x 1 ms / 2
+         ({"kp": 5.0}, "kp"),                       # the configured ki 0.0054 is then above 5 x 1 ms / 2
          ({"controller": "adaptive-literal"}, "controller")]
 
 

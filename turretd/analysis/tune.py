@@ -98,23 +98,25 @@ class Tuning:
     ki: float
     position_margins: tuple[float, float]
     position_bandwidth_hz: float
+    rate_kept: bool = False     # the rate loop is the configured one (not designed)
 
 
 def tune(model: LoopModel, pm_deg: float = PHASE_MARGIN_DEG, gm_db: float = GAIN_MARGIN_DB,
-         rate_bandwidth_hz: float | None = None) -> Tuning:
+         rate_gains: tuple[float, float] | None = None, kp_max: float | None = None) -> Tuning:
     """The highest rate-loop bandwidth, then the highest position crossover, with both margins.
-    ``rate_bandwidth_hz``: the rate loop at that bandwidth instead (e.g. the configured one, to
-    keep its noise), refused if it lacks the margins; the position loop designed on it."""
+    ``rate_gains``: keep the rate loop with these ``(kp, ki)`` (the configured one: its noise
+    stays as it is), refused if it lacks the margins; the position loop designed on it.
+    ``kp_max``: no position kP above this (the daemon's bound on a commanded kP)."""
     w = _grid(model)
     best = None
     nyquist_hz = 0.5 / model.period_s
-    if rate_bandwidth_hz is not None:
-        kp, ki = rate_design(model, 2 * math.pi * rate_bandwidth_hz)
+    if rate_gains is not None:
+        kp, ki = rate_gains
         pm, gm, _ = margins(rate_loop(model, kp, ki, w), w)
         if not (pm >= pm_deg and gm >= gm_db):
-            raise ValueError(f"a rate loop of {rate_bandwidth_hz:.4g} Hz has {pm:.1f}° and {gm:.1f} dB of margin, "
-                             f"below {pm_deg:g}° and {gm_db:g} dB")
-        best = (float(rate_bandwidth_hz), kp, ki, pm, gm)
+            raise ValueError(f"the configured rate loop has {pm:.1f}° and {gm:.1f} dB of margin on the identified "
+                             f"model, below {pm_deg:g}° and {gm_db:g} dB")
+        best = (kp * model.newton_metre_per_amp / model.inertia_kg_m2 / (2 * math.pi), kp, ki, pm, gm)
     for f in (np.geomspace(2.0, 0.45 * nyquist_hz, 160) if best is None else ()):
         kp, ki = rate_design(model, 2 * math.pi * f)
         pm, gm, _ = margins(rate_loop(model, kp, ki, w), w)
@@ -129,13 +131,15 @@ def tune(model: LoopModel, pm_deg: float = PHASE_MARGIN_DEG, gm_db: float = GAIN
         # kP that puts the crossover at wc (the loop's magnitude is proportional to kP)
         unit = position_loop(model, rkp, rki, 1.0, ki, np.array([wc]))[0]
         kp = 1.0 / abs(unit)
+        if kp_max is not None and kp > kp_max:
+            break
         pm, gm, wcx = margins(position_loop(model, rkp, rki, kp, ki, w), w)
         if pm >= pm_deg and gm >= gm_db:
             pos = (kp, ki, pm, gm, wcx)
     if pos is None:
         raise ValueError(f"no position-loop crossover has {pm_deg:g}° and {gm_db:g} dB of margin")
     kp, ki, ppm, pgm, wcx = pos
-    return Tuning(f_r, rkp, rki, (rpm, rgm), kp, ki, (ppm, pgm), wcx / (2 * math.pi))
+    return Tuning(f_r, rkp, rki, (rpm, rgm), kp, ki, (ppm, pgm), wcx / (2 * math.pi), rate_gains is not None)
 
 
 def configured_tuning(model: LoopModel, cfg: TurretConfig, axis: str) -> Tuning:
@@ -181,11 +185,14 @@ def predicted_step(model: LoopModel, t: Tuning, amplitude_rad: float, duration_s
 
 
 def tuning_toml(axis: str, t: Tuning) -> str:
+    rate = (f"# rate loop kept as configured: margins {t.rate_margins[0]:.1f}°, {t.rate_margins[1]:.1f} dB\n"
+            if t.rate_kept else
+            f"rate = {{ bandwidth_hz = {t.rate_bandwidth_hz:.4g} }}   # kp {t.rate_kp:.4g} A/(rad/s), ki "
+            f"{t.rate_ki:.4g} A/rad; margins {t.rate_margins[0]:.1f}°, {t.rate_margins[1]:.1f} dB\n")
     return (f"# designed by turretd tune --offline: phase margin ≥ {PHASE_MARGIN_DEG:g}°, gain margin ≥ "
             f"{GAIN_MARGIN_DB:g} dB\n"
             f"[axes.{axis}.control]\n"
-            f"rate = {{ bandwidth_hz = {t.rate_bandwidth_hz:.4g} }}   # kp {t.rate_kp:.4g} A/(rad/s), ki "
-            f"{t.rate_ki:.4g} A/rad; margins {t.rate_margins[0]:.1f}°, {t.rate_margins[1]:.1f} dB\n"
+            f"{rate}"
             f"cascade = {{ kp = {t.kp:.4g}, ki = {t.ki:.4g} }}   # margins {t.position_margins[0]:.1f}°, "
             f"{t.position_margins[1]:.1f} dB, crossover {t.position_bandwidth_hz:.3g} Hz\n")
 
@@ -195,9 +202,9 @@ def with_tuning(cfg: TurretConfig, axis: str, t: Tuning) -> TurretConfig:
     import msgspec
     a = cfg.axes[axis]
     c = a.control
-    control = msgspec.structs.replace(
-        c, rate=msgspec.structs.replace(c.rate, bandwidth_hz=t.rate_bandwidth_hz, kp_a_per_rad_s=None, ki_a_per_rad=None),
-        cascade=msgspec.structs.replace(c.cascade, kp=t.kp, ki=t.ki))
+    rate = c.rate if t.rate_kept else msgspec.structs.replace(
+        c.rate, bandwidth_hz=t.rate_bandwidth_hz, kp_a_per_rad_s=None, ki_a_per_rad=None)
+    control = msgspec.structs.replace(c, rate=rate, cascade=msgspec.structs.replace(c.cascade, kp=t.kp, ki=t.ki))
     axes = dict(cfg.axes)
     axes[axis] = msgspec.structs.replace(a, control=control)
     return msgspec.structs.replace(cfg, axes=axes)

@@ -19,11 +19,14 @@ from .options import ANGLE, DURATION, set_option, set_overrides
 @click.option("--duration", type=DURATION, default="3s", show_default=True, help="length of each check")
 @click.option("--delay-periods", type=click.FloatRange(0, 10), default=1.0, show_default=True,
               help="dead time of the loops beyond the zero-order hold, in periods (computation, bus)")
+@click.option("--rate-loop", "rate_loop", type=click.Choice(["fastest", "keep"]), default="fastest", show_default=True,
+              help="fastest: design the rate loop for the most bandwidth the margins allow; keep: keep the "
+                   "configured rate loop (its current noise) and design the position law on it")
 @set_option
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object on stdout")
 @click.option("--write", "toml_path", type=click.Path(dir_okay=False), default=None,
               help="write the designed gains as TOML (the turret file's [axes.A.control] keys)")
-def tune_cmd(offline, turret, axis, amplitude, band_rad, duration, delay_periods, sets, as_json, toml_path):
+def tune_cmd(offline, turret, axis, amplitude, band_rad, duration, delay_periods, rate_loop, sets, as_json, toml_path):
     """Identify the axis (as ``turretd identify``), design its rate-loop PI and position-law
     gains for a phase margin ≥ 45° and a gain margin ≥ 8 dB at the highest bandwidths those
     allow, predict a step on the linear model, then measure a raw step and a move on the
@@ -48,8 +51,12 @@ def tune_cmd(offline, turret, axis, amplitude, band_rad, duration, delay_periods
     try:
         ident = run_identify(cfg, IdentifySpec(axis))
         model = T.loop_model(cfg, axis, ident.inertia_kg_m2, ident.viscous_n_m_s_rad, delay_periods)
-        tuned = T.tune(model)
         hand = T.configured_tuning(model, cfg, axis)
+        # The position kP stays within what the daemon takes as a commanded kP (half the rate
+        # loop's bandwidth): with the rate loop kept, that bound is the configured loop's.
+        from ..daemon.validate import kp_max
+        top = kp_max(cfg.axes[axis]) if rate_loop == "keep" else None
+        tuned = T.tune(model, rate_gains=(hand.rate_kp, hand.rate_ki) if rate_loop == "keep" else None, kp_max=top)
         tuned_cfg = T.with_tuning(cfg, axis, tuned)
         checks = {(which, ref): T.measured_step(c, axis, amplitude, duration, band_rad, ref)
                   for which, c in (("designed", tuned_cfg), ("configured", cfg)) for ref in ("step", "move")}
@@ -62,7 +69,7 @@ def tune_cmd(offline, turret, axis, amplitude, band_rad, duration, delay_periods
                 "kp": t.kp, "ki": t.ki, "phase_margin_deg": t.position_margins[0],
                 "gain_margin_db": t.position_margins[1], "bandwidth_hz": t.position_bandwidth_hz}
 
-    out = {"turret": cfg.name, "axis": axis, "delay_periods": delay_periods,
+    out = {"turret": cfg.name, "axis": axis, "delay_periods": delay_periods, "rate_loop": rate_loop,
            "identified": {"inertia_kg_m2": ident.inertia_kg_m2, "viscous_n_m_s_rad": ident.viscous_n_m_s_rad,
                           "coulomb_n_m": ident.coulomb_n_m},
            **gains(tuned),

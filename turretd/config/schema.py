@@ -205,7 +205,11 @@ class ControlConfig(_Base, kw_only=True):
                              "position, as a current, are added to the rate loop's output [flag]") = False
     inner_anti_windup: _d(bool, "cascade, pid and kalman-pi laws: while the rate loop's current is "
                           "at its limit, the position law's integral does not advance in that "
-                          "direction [flag]") = False
+                          "direction [flag]") = True
+    approach_limit: _d(bool, "cascade, pid and kalman-pi laws: the position law's rate command is "
+                       "limited to √(2·a·|error|) with a = limits.accel_max_rad_s2, the rate from which "
+                       "the axis stops within the error, so a large raw step closes without "
+                       "overshoot; small errors (below 2a/kP²) are untouched [flag]") = True
     inertia_adaptation: InertiaAdaptationConfig = InertiaAdaptationConfig()
 
 
@@ -314,6 +318,8 @@ class LosConfig(_Base, kw_only=True):
                           "rate (tan e) [rad]") = 0.087
     kp_rad_s_per_rad: _f(gt=0, hi=1000, desc="LOS position loop: inertial LOS rate commanded per "
                          "rad of estimated LOS error [1/s]") = 40.0
+    ki_per_sample: _f(0, 0.5, desc="LOS position loop: its Kalman+PI law's integral gain kI, per "
+                                   "sample [1]") = 2e-4
     slow_path: _d(Literal["ins", "deck_filter"], "complementary filter: what the slow part compares "
                   "the estimate with: ins: the geometric LOS of each INS sample's own attitude; "
                   "deck_filter: of the deck filter's attitude at that capture (the INS's attitude "

@@ -17,6 +17,7 @@ reference_accel_rad_s2=0) -> command``
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 from .feedback_filter import FeedbackFilter
@@ -38,12 +39,13 @@ STRUCTURES = ("paper", "cascade")
 class AxisController:
     __slots__ = ("structure", "law", "feedback", "rate_loop", "error", "position_output",
                  "command", "filtered_position", "rate_feedforward", "rate_command_limit",
-                 "inertia_feedforward", "friction_feedforward", "adaptation", "inner_anti_windup")
+                 "inertia_feedforward", "friction_feedforward", "adaptation", "inner_anti_windup", "approach_accel", "_law_limit")
 
     def __init__(self, structure: str, law: PositionLaw, feedback: FeedbackFilter,
                  rate_loop: RatePI | None = None, rate_feedforward: bool = False,
                  rate_command_limit: float | None = None, inertia_feedforward=None,
-                 friction_feedforward=None, adaptation=None, inner_anti_windup: bool = False):
+                 friction_feedforward=None, adaptation=None, inner_anti_windup: bool = False,
+                 approach_accel: float | None = None):
         """``rate_feedforward`` (cascade): the reference's own rate is added to the law's rate
         command, the sum held within ``rate_command_limit`` [rad/s]. ``inertia_feedforward``
         (cascade): an object whose ``current(accel_rad_s2)`` is the current [A] that
@@ -55,7 +57,10 @@ class AxisController:
         each period the current commanded the period before, the rate and the position.
         ``inner_anti_windup`` (cascade): while the rate loop's output is at its limit, the
         position law's integral does not advance in that direction (the law's
-        ``inner_limit``)."""
+        ``inner_limit``). ``approach_accel`` [rad/s²] (cascade): the law's rate command is also
+        limited to ``√(2·a·|e|)``, the rate from which the axis can stop at ``a`` within the
+        error, so a large error (a raw step) is closed without overshooting it; below
+        ``2·a/kP²`` the law is linear and this does not act."""
         if structure not in STRUCTURES:
             raise ValueError(f"structure must be one of {STRUCTURES}, got {structure!r}")
         if (structure == "cascade") != (rate_loop is not None):
@@ -70,6 +75,8 @@ class AxisController:
         self.friction_feedforward = friction_feedforward if rate_loop is not None else None
         self.adaptation = adaptation if rate_loop is not None else None
         self.inner_anti_windup = inner_anti_windup and rate_loop is not None and hasattr(law, "inner_limit")
+        self.approach_accel = approach_accel if rate_loop is not None and hasattr(law, "output_limit") else None
+        self._law_limit = getattr(law, "output_limit", None)
         self.reset()
 
     @property
@@ -93,6 +100,11 @@ class AxisController:
         rl = self.rate_loop
         if self.inner_anti_windup:
             self.law.inner_limit = (1.0 if rl.output > 0 else -1.0) if rl.saturated else 0.0
+        a = self.approach_accel
+        if a is not None:
+            stop = math.sqrt(2.0 * a * abs(e))
+            base = self._law_limit
+            self.law.output_limit = stop if stop < base else base
         u = self.law.update(e, rate_rad_s, dt_s)
         self.position_output = u
         if rl is not None:

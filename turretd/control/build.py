@@ -118,7 +118,9 @@ def build_axis_controller(axis: AxisConfig, period_s: float,
         if inertia is not None:
             inertia = adaptation
     return AxisController(structure, law, FeedbackFilter(alpha), rate_loop, feedforward, limit, inertia, friction,
-                          adaptation, c.inner_anti_windup and kind in ("pid", "kalman-pi"))
+                          adaptation, c.inner_anti_windup and kind in ("pid", "kalman-pi"),
+                          axis.limits.accel_max_rad_s2 if c.approach_limit and kind in ("pid", "kalman-pi")
+                          and choice.limits else None)
 
 
 def inertia_adaptation(axis: AxisConfig, period_s: float, rate_loop: RatePI):
@@ -135,11 +137,12 @@ def inertia_adaptation(axis: AxisConfig, period_s: float, rate_loop: RatePI):
 
 
 def build_los_axis(axis: AxisConfig, los, period_s: float, rate_loop: RatePI):
-    """The LOS loop's view of an axis: a Kalman+PI law with the LOS gain ``los.kp_rad_s_per_rad``
-    (the axis's kI and Kalman settings), output limited to the axis's rate, on ``rate_loop``."""
+    """The LOS loop's view of an axis: a Kalman+PI law with the LOS gains ``los.kp_rad_s_per_rad``
+    and ``los.ki_per_sample`` (the axis's Kalman settings), output limited to the axis's rate, on
+    ``rate_loop``."""
     from .los_loop import LosAxis
     c = axis.control
-    law = KalmanPI(los.kp_rad_s_per_rad, c.cascade.ki, period_s, _kalman(c.kalman),
+    law = KalmanPI(los.kp_rad_s_per_rad, los.ki_per_sample, period_s, _kalman(c.kalman),
                    rate_limit_rad_s(axis), c.cascade.anti_windup)
     return LosAxis(law, rate_loop)
 
