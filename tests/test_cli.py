@@ -1,6 +1,7 @@
 """The CLI's contract for scripts: options, JSON keys, files written, clear errors."""
 
 import json
+import math
 import subprocess
 import sys
 
@@ -162,3 +163,19 @@ def test_bench_json_contract():
     assert g["compute_us.p99"]["median"] == r["compute_us"]["p99"] and g["compute_us.p99"]["target"] == 50.0
     assert g["compute_us.p99"]["met"] == (r["compute_us"]["p99"] <= 50.0)
     assert set(r["transports_fps"]) == {"virtual", "remote", "serial_pty"}
+
+
+@pytest.mark.parametrize("cmd,args,key,value", [
+    ("move", ["--axis", "az", "-10deg"], "position", -math.radians(10)),
+    ("move", ["-0.5rad", "--axis", "el", "--wait"], "position", -0.5),
+    ("rate", ["--axis", "az", "-2deg"], "rate", -math.radians(2))])
+def test_a_negative_angle_is_the_argument_not_an_unknown_option(cmd, args, key, value):
+    from turretd.cli.client import move_cmd, rate_cmd
+    c = {"move": move_cmd, "rate": rate_cmd}[cmd]
+    ctx = c.make_context(cmd, list(args))
+    assert ctx.params[key] == pytest.approx(value)
+
+
+def test_a_misspelt_option_of_move_is_named_in_the_error():
+    res = CliRunner().invoke(cli, ["move", "--axis", "az", "--wiat", "1deg"])
+    assert res.exit_code == 2 and "'--wiat'" in res.output

@@ -61,9 +61,13 @@ def status_table(st: dict) -> str:
     return "\n".join(lines)
 
 
-def _command(name: str, help_: str):
+def _command(name: str, help_: str, signed_argument: bool = False):
+    """``signed_argument``: the command's argument may be negative (``move --axis az -10deg``),
+    so a word starting with ``-`` that is no option of the command is that argument, not an
+    unknown option (a misspelt option then fails as an angle that does not parse, named)."""
     def deco(f):
-        @click.command(name, help=help_)
+        @click.command(name, help=help_,
+                       context_settings={"ignore_unknown_options": True} if signed_argument else None)
         @client_options
         @click.option("--json", "as_json", is_flag=True, help="print the reply as JSON")
         @functools.wraps(f)
@@ -128,7 +132,8 @@ def _wait_settled(c, axis: str, timeout_s: float, as_json: bool) -> dict:
 @click.option("--accel", "accel", type=ANGLE, default=None, help="acceleration limit per s² (≤ the axis's)")
 @click.option("--wait", is_flag=True, help="return once the move has settled, or fail with the reason")
 @click.option("--timeout", "timeout_s", type=DURATION, default="60s", show_default=True)
-@_command("move", "Move an axis to an angle (10deg, 0.2rad, 5mrad) along a smooth, limited profile.")
+@_command("move", "Move an axis to an angle (10deg, 0.2rad, 5mrad, -3deg) along a smooth, limited profile.",
+          signed_argument=True)
 def move_cmd(c, as_json, position, axis, relative, rate, accel, wait, timeout_s):
     r = c.request("move", {"axis": axis, "position_rad": position, "relative": relative,
                            "rate_rad_s": rate, "accel_rad_s2": accel})
@@ -142,7 +147,8 @@ def move_cmd(c, as_json, position, axis, relative, rate, accel, wait, timeout_s)
 
 @click.argument("rate", type=ANGLE)
 @click.option("--axis", required=True)
-@_command("rate", "Turn an axis at a rate (per second: 5deg, 0.1rad) until told otherwise.")
+@_command("rate", "Turn an axis at a rate (per second: 5deg, 0.1rad, -2deg) until told otherwise.",
+          signed_argument=True)
 def rate_cmd(c, as_json, rate, axis):
     _emit(c.request("rate", {"axis": axis, "rate_rad_s": rate}), as_json, f"{axis} at {math.degrees(rate):g}°/s")
 
