@@ -176,6 +176,15 @@ def _resolve(cfg: TurretConfig, source: str) -> TurretConfig:
                 and lim.overspeed_rad_s <= lim.rate_max_rad_s:
             raise ConfigError(f"axes.{name}.limits.overspeed_rad_s",
                               f"{lim.overspeed_rad_s} must exceed rate_max_rad_s {lim.rate_max_rad_s}", source)
+        m = axis.mechanics
+        if m.stiffness_n_m_rad is None:
+            for key in ("shaft_damping_n_m_s_rad", "backlash_rad", "stribeck_n_m"):
+                if getattr(m, key):
+                    raise ConfigError(f"axes.{name}.mechanics.{key}", "needs stiffness_n_m_rad: the rigid "
+                                      "axis has no compliance to put it in", source)
+        elif m.load_inertia_kg_m2 <= 0:
+            raise ConfigError(f"axes.{name}.mechanics.stiffness_n_m_rad", "a two-mass axis needs a load "
+                              "inertia (load_inertia_kg_m2 > 0) beyond the compliance", source)
         a = axis.control.adaptive
         if a.kp_min_ratio > a.kp_max_ratio:
             raise ConfigError(f"axes.{name}.control.adaptive.kp_min_ratio",

@@ -91,6 +91,17 @@ class MechanicsConfig(_Base, kw_only=True):
     brake_torque_n_m: _f(
         0, desc="holding brake, load side [N·m]: engaged while the driver's output is off "
                 "(0 = no brake)") = 0.0
+    stiffness_n_m_rad: _f(gt=0, desc="torsional stiffness between the gear's output and the load "
+                                     "[N·m/rad]: a two-mass axis (motor and gear on one side, the "
+                                     "load on the other); none = rigid") | None = None
+    shaft_damping_n_m_s_rad: _f(0, desc="damping across that compliance [N·m·s/rad]; with "
+                                        "stiffness_n_m_rad") = 0.0
+    backlash_rad: _f(0, 0.01, desc="total play of the gear at the load [rad]: no torque passes while "
+                                   "it is open; with stiffness_n_m_rad") = 0.0
+    stribeck_n_m: _f(0, desc="static friction above the Coulomb friction, decaying with the rate "
+                             "(a Stribeck hump), load side [N·m]; with stiffness_n_m_rad") = 0.0
+    stribeck_rate_rad_s: _f(gt=0, desc="the rate over which the Stribeck hump decays, as "
+                                       "exp(-(ω/this)²) [rad/s]") = 0.01
 
 
 class DriverConfig(_Base, kw_only=True):
