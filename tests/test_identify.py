@@ -66,3 +66,34 @@ def test_the_cli_prints_json_writes_the_model_and_the_plot(tmp_path, geared):
 def test_bad_requests_get_a_clear_error(args, needle):
     res = CliRunner().invoke(cli, ["identify", *args])
     assert res.exit_code != 0 and needle in res.output, res.output
+
+
+def _compliant(geared, axis, damping):
+    return override_turret(geared, [parse_set(f"axes.{axis}.mechanics.stiffness_n_m_rad=54000"),
+                                    parse_set(f"axes.{axis}.mechanics.shaft_damping_n_m_s_rad={damping}")])
+
+
+@pytest.mark.parametrize("axis,damping", [("az", 6.0), ("el", 3.0)])
+def test_a_compliant_axis_has_its_resonance_found_and_its_inertia_still(geared, axis, damping):
+    from turretd.analysis.identify import two_mass_resonance
+    cfg = _compliant(geared, axis, damping)
+    r = run_identify(cfg, IdentifySpec(axis))
+    truth = two_mass_resonance(cfg, axis)
+    print(axis, r.resonance_hz, r.resonance.damping_ratio, truth)   # pytest -s
+    assert r.resonance_hz == pytest.approx(truth["resonance_hz"], rel=0.03)        # issue 12: within 3 %
+    assert r.resonance.damping_ratio == pytest.approx(truth["damping_ratio"], rel=0.5)
+    assert abs(r.inertia_kg_m2 / r.truth["inertia_kg_m2"] - 1) < 0.05
+    # el at 0.026 rings under its full rate loop: the main excitation ran with a notch at it
+    assert r.coherence_min > 0.8
+    assert r.spec.resonance_s + r.spec.duration_s <= 30.0                          # of motion
+
+
+def test_the_resonance_search_finds_none_on_a_rigid_axis_and_can_be_left_out(geared):
+    from turretd.analysis.identify import run_resonance
+    for axis in ("az", "el"):
+        q = run_resonance(geared, axis)
+        assert q.resonance_hz is None and q.peak_ratio < 2.0
+    d = run_identify(geared, IdentifySpec("el", resonance_s=0.0)).as_dict()
+    assert d["resonance"] is None and d["resonance_hz"] is None
+    with pytest.raises(ValueError, match="resonance search"):
+        IdentifySpec("el", resonance_s=1.0)

@@ -44,6 +44,8 @@ from ..control.motor_model import MotorModel
 MOVING_RAD_S = 0.05           # samples slower than this are left out of the friction fit
 RESONANCE_RATIO = 2.0         # measured/fitted magnitude above this (6 dB) is a resonance
 BAND_HZ = (2.5, 40.0)         # the multisine's band (below 2.5 Hz the slow sweep's reversals leak in)
+RESONANCE_BAND_HZ = (20.0, 300.0)   # the resonance search's current multisine
+RESONANCE_GAIN = 0.25         # the rate loop's gains during the search (a lightly damped axis stays quiet)
 
 
 @dataclass(frozen=True)
@@ -54,12 +56,16 @@ class IdentifySpec:
     sweep_hz: float = 0.25            # ... and frequency
     multisine_rad_s: float = 0.15     # the multisine's total amplitude (sum of |components|)
     seed: int = 1
+    resonance_s: float = 6.0          # the resonance search's length (0: none)
+    resonance_current_a: float = 1.2  # its current multisine's peak
 
     def __post_init__(self) -> None:
         if not self.duration_s >= 4.0:
             raise ValueError(f"the identification needs at least 4 s of motion, got {self.duration_s}")
         if not (self.sweep_rate_rad_s > 0 and self.sweep_hz > 0 and self.multisine_rad_s > 0):
             raise ValueError("the excitation's amplitudes (sweep and multisine) and frequency must be > 0")
+        if self.resonance_s and not (self.resonance_s >= 4.0 and self.resonance_current_a > 0):
+            raise ValueError("the resonance search needs at least 4 s and a current amplitude > 0 (or 0 s: none)")
 
 
 @dataclass
@@ -80,6 +86,8 @@ class IdentifyResult:
     measured: np.ndarray = field(repr=False)     # complex H(f) [rad/s per A]
     fitted: np.ndarray = field(repr=False)
     coherence: np.ndarray = field(repr=False)
+    resonance: "ResonanceResult | None" = None
+    resonance_truth: dict | None = None   # the configured two-mass axis's resonance (the simulator's)
 
     def as_dict(self) -> dict:
         errors = {k: (getattr(self, k) - v) / v if v else None for k, v in self.truth.items()}
@@ -87,6 +95,8 @@ class IdentifyResult:
                 "inertia_kg_m2": self.inertia_kg_m2, "viscous_n_m_s_rad": self.viscous_n_m_s_rad,
                 "coulomb_n_m": self.coulomb_n_m, "unbalance_n_m": self.unbalance_n_m,
                 "stderr": self.stderr, "resonance_hz": self.resonance_hz,
+                "resonance": None if self.resonance is None else self.resonance.as_dict(),
+                "configured_resonance": self.resonance_truth,
                 "coherence_min": self.coherence_min, "band_hz": list(BAND_HZ),
                 "travel_rad": list(self.travel_rad),
                 "configured": self.truth, "relative_error": errors}
@@ -95,17 +105,18 @@ class IdentifyResult:
 NPERSEG = 2048                # Welch segments [samples]: 0.49 Hz bins at 1 kHz
 
 
-def multisine_hz(period_s: float) -> np.ndarray:
-    """The multisine's lines: a log grid over ``BAND_HZ`` snapped to the Welch bins (each line
-    excites one bin; the frequency response is read at those bins only)."""
+def multisine_hz(period_s: float, band_hz: tuple[float, float] = BAND_HZ, lines: int = 24) -> np.ndarray:
+    """The multisine's lines: a log grid of ``lines`` over ``band_hz`` snapped to the Welch bins
+    (each line excites one bin; the frequency response is read at those bins only)."""
     df = 1.0 / (period_s * NPERSEG)
-    return np.unique(np.round(np.geomspace(*BAND_HZ, 24) / df)) * df
+    return np.unique(np.round(np.geomspace(*band_hz, lines) / df)) * df
 
 
-def _multisine(duration_s: float, period_s: float, total: float, seed: int) -> np.ndarray:
+def _multisine(duration_s: float, period_s: float, total: float, seed: int,
+               band_hz: tuple[float, float] = BAND_HZ, lines: int = 24) -> np.ndarray:
     """Sines at :func:`multisine_hz` with random phases, summing to at most ``total``."""
     t = np.arange(int(round(duration_s / period_s))) * period_s
-    freqs = multisine_hz(period_s)
+    freqs = multisine_hz(period_s, band_hz, lines)
     phases = np.random.default_rng(seed).uniform(0, 2 * np.pi, len(freqs))
     x = sum(np.sin(2 * np.pi * f * t + p) for f, p in zip(freqs, phases))
     return total * x / len(freqs)
@@ -126,8 +137,14 @@ def run_identify(cfg: TurretConfig, spec: IdentifySpec) -> IdentifyResult:
 
     axis_cfg = cfg.axes[spec.axis]
     period = cfg.period_s
+    resonance = run_resonance(cfg, spec.axis, spec.resonance_s, spec.resonance_current_a) if spec.resonance_s else None
     ctl = build_axis_controller(axis_cfg, period, ControllerChoice(structure="cascade"))
     rate_loop = ctl.rate_loop
+    if resonance is not None and resonance.resonance_hz is not None and rate_loop.output_filter is None:
+        # the rate loop would ring at it: the main excitation runs with a notch there
+        from ..control.notch import Notch
+        f0 = resonance.resonance_hz
+        rate_loop.output_filter = Notch(f0, 0.5 * f0, 20.0, period)
     n_kt = inertia_ff(axis_cfg).newton_metre_per_amp
     plant = TurretPlant(cfg, [spec.axis], ship=False)
     lim = axis_cfg.limits
@@ -190,15 +207,13 @@ def run_identify(cfg: TurretConfig, spec: IdentifySpec) -> IdentifyResult:
     H = p_rw[band] / p_ri[band]
     s = 2j * np.pi * f[band]
     fit = n_kt / (J * s + b)
-    ratio = np.abs(H) / np.abs(fit)
-    k_peak = int(np.argmax(ratio))
-    resonance = float(f[band][k_peak]) if ratio[k_peak] > RESONANCE_RATIO else None
     truth = configured_mechanics(cfg, spec.axis)
     return IdentifyResult(cfg.name, spec.axis, spec, J, b, c, tu,
                           {"inertia_kg_m2": float(se[0]), "viscous_n_m_s_rad": float(se[1]),
                            "coulomb_n_m": float(se[2]), "unbalance_n_m": float(se[3])},
-                          resonance, float(np.min(coh[band])), (float(th_rec.min()), float(th_rec.max())),
-                          truth, f[band], H, fit, coh[band])
+                          None if resonance is None else resonance.resonance_hz,
+                          float(np.min(coh[band])), (float(th_rec.min()), float(th_rec.max())),
+                          truth, f[band], H, fit, coh[band], resonance, two_mass_resonance(cfg, spec.axis))
 
 
 def model_toml(result: IdentifyResult, cfg: TurretConfig) -> str:
@@ -241,3 +256,140 @@ def bode_plot(result: IdentifyResult, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+@dataclass
+class ResonanceResult:
+    """The response above the rate loop's band over the configured rigid body's, and the fit
+    of its peak: a two-mass axis with the sensors on the load has the ratio
+    ``g·(2ζω·s + ω²)/(s² + 2ζω·s + ω²)`` (``g`` takes up the configured inertia's error)."""
+
+    resonance_hz: float | None
+    damping_ratio: float | None
+    resonance_stderr_hz: float | None
+    peak_ratio: float
+    coherence_min: float
+    freq_hz: np.ndarray = field(repr=False)
+    ratio: np.ndarray = field(repr=False)        # complex: measured over the rigid body
+    coherence: np.ndarray = field(repr=False)
+
+    def as_dict(self) -> dict:
+        return {"resonance_hz": self.resonance_hz, "damping_ratio": self.damping_ratio,
+                "resonance_stderr_hz": self.resonance_stderr_hz, "peak_ratio": self.peak_ratio,
+                "coherence_min": self.coherence_min, "band_hz": list(RESONANCE_BAND_HZ)}
+
+
+RESONANCE_PERIOD = 1024       # samples per period of the search's periodic multisine (0.98 Hz lines at 1 kHz)
+RESONANCE_LINES = 32
+RESONANCE_SNR = 4.0           # a line whose mean response is below this many standard errors is left out
+
+
+def run_resonance(cfg: TurretConfig, axis: str, duration_s: float = 6.0, current_a: float = 1.2,
+                  seed: int = 2) -> ResonanceResult:
+    """Hold ``axis`` at the middle of its travel under its rate loop at a quarter of its gains
+    (so that an axis that rings under the full loop stays quiet) and a weak position loop, add
+    a periodic multisine of ``current_a`` (total) over :data:`RESONANCE_BAND_HZ` to the current
+    command, and read, period by period, the response from current to rate at its lines. The
+    periods' mean is the response, their spread its standard error (the gyro's noise); the
+    lines within :data:`RESONANCE_SNR` standard errors are left out. The response is taken
+    against the configured rigid body ``N·Kt/(J·s + b)`` and the gyro's configured filter
+    (what the daemon knows); a peak of the ratio above :data:`RESONANCE_RATIO` is a resonance,
+    whose frequency and damping are fitted there. ``coherence`` holds each line's
+    signal-to-noise ratio over one plus it (1 for a noiseless line)."""
+    from scipy import optimize
+
+    a = cfg.axes[axis]
+    period = cfg.period_s
+    ctl = build_axis_controller(a, period, ControllerChoice(structure="cascade"))
+    rl = ctl.rate_loop
+    rl.kp, rl.ki = RESONANCE_GAIN * rl.kp, RESONANCE_GAIN * rl.ki
+    rl.output_filter = None
+    load = inertia_ff(a)
+    model = MotorModel.from_config(a.motor, a.mechanics)
+    plant = TurretPlant(cfg, [axis], ship=False)
+    lim = a.limits
+    lo = lim.position_min_rad if lim.position_min_rad is not None else -math.pi
+    hi = lim.position_max_rad if lim.position_max_rad is not None else math.pi
+    npp = RESONANCE_PERIOD
+    periods = int(duration_s / (npp * period)) - 1        # the first period is the transient
+    if periods < 3:
+        raise ValueError(f"the resonance search needs at least {4 * npp * period:g} s")
+    df = 1.0 / (npp * period)
+    bins = np.unique(np.round(np.geomspace(*RESONANCE_BAND_HZ, RESONANCE_LINES) / df).astype(int))
+    phases = np.random.default_rng(seed).uniform(0, 2 * np.pi, len(bins))
+    tt = np.arange(npp) * period
+    one = sum(np.sin(2 * np.pi * k * df * tt + p) for k, p in zip(bins, phases))
+    one = current_a * one / np.max(np.abs(one))
+    n = (periods + 1) * npp
+    # A steady rate under the multisine, so that the axis never reverses: Coulomb friction is
+    # then a constant torque, not the stick-slip that would blur the response.
+    travel = min(hi - lo, 2 * math.pi)
+    rate = min(0.3, 0.7 * travel / (n * period))
+    start = 0.5 * (lo + hi) - 0.5 * rate * n * period
+    plant.axes[0].reset(start)
+    i_rec, w_rec = np.empty(n), np.empty(n + 1)
+    for k in range(n + 1):
+        th = plant.read_encoder(0)
+        w = plant.read_gyro(0)
+        w_rec[k] = w            # the rate that period k − 1 left
+        if k == n:
+            break
+        u = rl.update(rate + 2.0 * (start + rate * k * period - th) - w, period) + one[k % npp]
+        plant.step([DriveMode.CURRENT], [u])
+        i_rec[k] = plant.axes[0].i   # the current over period k (the driver's loop settles within it)
+        if th < lo or th > hi:
+            raise RuntimeError(f"the resonance search left {axis}'s travel at t = {k * period:.3f} s")
+    I = np.fft.rfft(i_rec[npp:].reshape(periods, npp), axis=1)[:, bins]
+    W = np.fft.rfft(w_rec[npp + 1:].reshape(periods, npp), axis=1)[:, bins]
+    H = W.mean(axis=0) / I.mean(axis=0)    # the periodic parts (noise averages out of both)
+    se = (W / I).std(axis=0, ddof=1) / math.sqrt(periods)
+    snr = np.abs(H) / np.maximum(se, 1e-300)
+    f = bins * df
+    s = 2j * np.pi * f
+    rigid = load.newton_metre_per_amp / (load.inertia_kg_m2 * s + model.damping_n_m_s_rad * model.gear_ratio ** 2)
+    if a.gyro.bandwidth_hz:
+        rigid = rigid / (1 + s / (2 * np.pi * a.gyro.bandwidth_hz))
+    ratio = H / rigid
+    good = snr >= RESONANCE_SNR
+    mag = np.where(good, np.abs(ratio), 0.0)
+    k_peak = int(np.argmax(mag))
+    peak = float(mag[k_peak])
+    res_hz = zeta = se_hz = None
+    if peak > RESONANCE_RATIO:
+        near = good & (f > 0.6 * f[k_peak]) & (f < 1.6 * f[k_peak])
+        sn, rn, wn = s[near], ratio[near], snr[near]
+
+        def resid(p):
+            # with a free time shift: the sampling's timing (the current held over a period, the
+            # rate read at its end) leads or lags the measured ratio by a fraction of a period
+            wr, z, g, tau = 2 * np.pi * p[0], p[1], p[2], p[3]
+            m = g * np.exp(-sn * tau) * (2 * z * wr * sn + wr * wr) / (sn * sn + 2 * z * wr * sn + wr * wr)
+            d = (m - rn) / np.abs(rn)
+            return np.concatenate([d.real, d.imag])
+        sol = optimize.least_squares(resid, [float(f[k_peak]), 0.5 / peak, 1.0, 0.0],
+                                     bounds=([RESONANCE_BAND_HZ[0], 1e-4, 0.2, -2 * period],
+                                             [RESONANCE_BAND_HZ[1], 2.0, 5.0, 2 * period]))
+        res_hz, zeta = float(sol.x[0]), float(sol.x[1])
+        dof = max(1, 2 * len(rn) - 4)
+        s2 = float(np.sum(sol.fun ** 2)) / dof
+        try:
+            se_hz = float(np.sqrt(np.linalg.inv(sol.jac.T @ sol.jac)[0, 0] * s2))
+        except np.linalg.LinAlgError:
+            se_hz = None
+    quality = snr / (1 + snr)
+    return ResonanceResult(res_hz, zeta, se_hz, peak, float(np.min(quality[good])) if good.any() else 0.0,
+                           f, ratio, quality)
+
+
+def two_mass_resonance(cfg: TurretConfig, axis: str) -> dict | None:
+    """The configured two-mass axis's resonance (the simulator's truth, for comparison):
+    ``{resonance_hz, damping_ratio}``, or None for a rigid axis."""
+    a = cfg.axes[axis]
+    m = a.mechanics
+    if m.stiffness_n_m_rad is None:
+        return None
+    n = m.gear_ratio
+    jm = n * n * a.motor.inertia_kg_m2
+    j_eff = jm * m.load_inertia_kg_m2 / (jm + m.load_inertia_kg_m2)
+    wr = math.sqrt(m.stiffness_n_m_rad / j_eff)
+    return {"resonance_hz": wr / (2 * math.pi), "damping_ratio": m.shaft_damping_n_m_s_rad / (2 * j_eff * wr)}

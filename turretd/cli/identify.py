@@ -20,13 +20,15 @@ from .options import DURATION, set_option, set_overrides
 @click.option("--multisine-rate", "multisine_rate", type=float, default=0.15, show_default=True,
               help="the multisine's total rate amplitude [rad/s]")
 @click.option("--seed", type=int, default=1, show_default=True, help="the multisine's phases")
+@click.option("--resonance-search", "resonance_s", type=DURATION, default="6s", show_default=True,
+              help="length of the resonance search before the main excitation (0s: none)")
 @set_option
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object on stdout")
 @click.option("--plot", type=click.Path(dir_okay=False), default=None,
               help="save the Bode plot (measured and fitted) and the coherence as a PNG")
 @click.option("--model", "model_path", type=click.Path(dir_okay=False), default=None,
               help="write the identified mechanics as TOML (the turret file's [axes.A.mechanics] keys)")
-def identify_cmd(offline, turret, axis, duration, sweep_rate, multisine_rate, seed, sets, as_json, plot,
+def identify_cmd(offline, turret, axis, duration, sweep_rate, multisine_rate, seed, resonance_s, sets, as_json, plot,
                  model_path):
     """Excite the axis under its rate loop (a slow sine plus a 2.5-40 Hz multisine, within
     its travel), then fit its inertia, viscous and Coulomb friction and unbalance (least
@@ -44,7 +46,8 @@ def identify_cmd(offline, turret, axis, duration, sweep_rate, multisine_rate, se
         raise click.BadParameter(f"turret {cfg.name!r} has no axis {axis!r}; it has {', '.join(cfg.axes)}",
                                  param_hint="--axis")
     try:
-        spec = IdentifySpec(axis, duration, sweep_rate, 0.25, multisine_rate, seed)
+        spec = IdentifySpec(axis, duration, sweep_rate, 0.25, multisine_rate, seed,
+                            resonance_s=resonance_s)
         result = run_identify(cfg, spec)
     except (ValueError, RuntimeError) as err:
         raise click.ClickException(str(err)) from err
@@ -60,14 +63,25 @@ def identify_cmd(offline, turret, axis, duration, sweep_rate, multisine_rate, se
     if as_json:
         click.echo(json.dumps(d))
         return
+    search = f" after a {resonance_s:g} s resonance search" if resonance_s else ""
     click.echo(f"turret {d['turret']}, axis {axis}: {duration:g} s of motion over "
-               f"[{d['travel_rad'][0]:.3f}, {d['travel_rad'][1]:.3f}] rad")
+               f"[{d['travel_rad'][0]:.3f}, {d['travel_rad'][1]:.3f}] rad{search}")
     click.echo(f"{'':<26}{'identified':>12}{'± 1σ':>10}{'configured':>12}{'error':>9}")
     for key, label in (("inertia_kg_m2", "inertia [kg·m²]"), ("viscous_n_m_s_rad", "viscous [N·m·s/rad]"),
                        ("coulomb_n_m", "Coulomb [N·m]"), ("unbalance_n_m", "unbalance [N·m]")):
         err = d["relative_error"][key]
         click.echo(f"{label:<26}{d[key]:>12.4g}{d['stderr'][key]:>10.2g}{d['configured'][key]:>12.4g}"
                    f"{'' if err is None else f'{err * 100:>8.1f}%'}")
-    res = "none" if d["resonance_hz"] is None else f"{d['resonance_hz']:.1f} Hz"
-    click.echo(f"resonance: {res}; coherence ≥ {d['coherence_min']:.3f} over "
-               f"{d['band_hz'][0]:g}-{d['band_hz'][1]:g} Hz")
+    click.echo(f"coherence ≥ {d['coherence_min']:.3f} over {d['band_hz'][0]:g}-{d['band_hz'][1]:g} Hz")
+    r = d["resonance"]
+    if r is not None:
+        band = f"{r['band_hz'][0]:g}-{r['band_hz'][1]:g} Hz"
+        if r["resonance_hz"] is None:
+            click.echo(f"resonance: none over {band} (largest gain over the rigid body {r['peak_ratio']:.2f}x)")
+        else:
+            se = "" if r["resonance_stderr_hz"] is None else f" ± {r['resonance_stderr_hz']:.2g}"
+            click.echo(f"resonance: {r['resonance_hz']:.2f}{se} Hz, damping ratio {r['damping_ratio']:.3g} "
+                       f"({r['peak_ratio']:.1f}x the rigid body's gain there; searched over {band})")
+        truth = d.get("configured_resonance")
+        if truth:
+            click.echo(f"configured: {truth['resonance_hz']:.2f} Hz, damping ratio {truth['damping_ratio']:.3g}")

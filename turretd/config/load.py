@@ -176,6 +176,14 @@ def _resolve(cfg: TurretConfig, source: str) -> TurretConfig:
                 and lim.overspeed_rad_s <= lim.rate_max_rad_s:
             raise ConfigError(f"axes.{name}.limits.overspeed_rad_s",
                               f"{lim.overspeed_rad_s} must exceed rate_max_rad_s {lim.rate_max_rad_s}", source)
+        r = axis.control.rate
+        if r.notch_hz is not None:
+            if r.notch_hz >= 0.5 / cfg.period_s:
+                raise ConfigError(f"axes.{name}.control.rate.notch_hz", f"{r.notch_hz} Hz is not below the "
+                                  f"loop's Nyquist frequency {0.5 / cfg.period_s:g} Hz", source)
+            if r.notch_width_hz is not None and r.notch_width_hz >= 2 * r.notch_hz:
+                raise ConfigError(f"axes.{name}.control.rate.notch_width_hz", f"{r.notch_width_hz} Hz is not "
+                                  f"below twice the notch's centre ({2 * r.notch_hz:g} Hz)", source)
         m = axis.mechanics
         if m.stiffness_n_m_rad is None:
             for key in ("shaft_damping_n_m_s_rad", "backlash_rad", "stribeck_n_m"):

@@ -172,6 +172,11 @@ class RateLoopConfig(_Base, kw_only=True):
     ki_a_per_rad: _f(0, desc="I gain [A/rad]; default kp·ωr/4") | None = None
     rate_limit_rad_s: _f(gt=0, desc="rate command limit [rad/s]; default 90 % of the "
                                    "no-load speed at the voltage limit") | None = None
+    notch_hz: _f(gt=0, desc="centre of a notch on the rate loop's current command, at a structural "
+                            "resonance [Hz]; below the Nyquist frequency; none = no notch") | None = None
+    notch_width_hz: _f(gt=0, desc="the notch's width at half its depth in dB [Hz]; none = half "
+                                  "its centre frequency") | None = None
+    notch_depth_db: _f(gt=0, hi=60, desc="the notch's attenuation at its centre [dB]") = 20.0
 
 
 class InertiaAdaptationConfig(_Base, kw_only=True):

@@ -63,6 +63,16 @@ def rate_loop_gains(axis: AxisConfig) -> tuple[float, float]:
     return kp, ki
 
 
+def rate_notch(axis: AxisConfig, period_s: float):
+    """The rate loop's notch (``control.rate.notch_hz``), or None."""
+    r = axis.control.rate
+    if r.notch_hz is None:
+        return None
+    from .notch import Notch
+    return Notch(r.notch_hz, r.notch_width_hz if r.notch_width_hz is not None else 0.5 * r.notch_hz,
+                 r.notch_depth_db, period_s)
+
+
 def build_axis_controller(axis: AxisConfig, period_s: float,
                           choice: ControllerChoice = ControllerChoice()) -> AxisController:
     """The controller of one axis, as configured and overridden by ``choice``."""
@@ -105,7 +115,8 @@ def build_axis_controller(axis: AxisConfig, period_s: float,
     rate_loop = None
     if structure == "cascade":
         rkp, rki = rate_loop_gains(axis)
-        rate_loop = RatePI(rkp, rki, axis.driver.current_limit_a if choice.limits else None)
+        rate_loop = RatePI(rkp, rki, axis.driver.current_limit_a if choice.limits else None,
+                           rate_notch(axis, period_s))
     # The adaptive laws' inverse model predicts the whole rate command (kP = Gc/F): with the
     # reference's rate added outside the law, kP would climb to its clamp during every move
     # (a review's model of the az axis: 12 -> 51 over a 10° move). So no feed-forward there.
