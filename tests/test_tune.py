@@ -124,3 +124,31 @@ def test_a_rate_loop_without_its_margins_is_not_kept(designed):
     model, _ = designed["el"]
     with pytest.raises(ValueError, match="configured rate loop has"):
         T.tune(model, rate_gains=T.rate_design(model, 2 * math.pi * 150.0))
+
+
+def test_a_resonance_gets_a_notch_and_the_design_its_margins_with_it(tmp_path, geared_module):
+    sets = ["--set", "axes.el.mechanics.stiffness_n_m_rad=54000", "--set", "axes.el.mechanics.shaft_damping_n_m_s_rad=3"]
+    res = CliRunner().invoke(cli, ["tune", "--offline", "--axis", "el", "--rate-loop", "keep", "--json",
+                                   "--write", str(tmp_path / "el.toml"), *sets], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.output)
+    c = d["configured"]
+    assert d["identified"]["resonance_hz"] == pytest.approx(151.67, rel=0.03)
+    assert d["notch"]["hz"] == pytest.approx(d["identified"]["resonance_hz"])
+    assert d["rate_phase_margin_deg"] >= 45 and d["rate_gain_margin_db"] >= 8
+    assert c["notch"] is None and c["rate_phase_margin_deg"] < 0      # the model says: it rings
+    # and on the simulator: the notched loop is quiet and ends a move at its target
+    assert d["measured_move"]["rms_effort_increment_a"] < 0.1 * c["measured_move"]["rms_effort_increment_a"]
+    assert d["measured_move"]["end_error_rad"] < 0.05e-3
+    rate = tomllib.loads((tmp_path / "el.toml").read_text())["axes"]["el"]["control"]["rate"]
+    assert rate["notch_hz"] == pytest.approx(d["notch"]["hz"], rel=1e-3)
+
+
+def test_every_crossing_counts_in_the_margins():
+    w = np.geomspace(1, 1e4, 4000)
+    s = 1j * w
+    wr = 2 * math.pi * 150
+    L = 60 / s * (wr * wr) / (s * s + 2 * 0.01 * wr * s + wr * wr)    # crossover at 60 rad/s, then a sharp peak
+    pm, gm, wc = T.margins(L, w)
+    assert wc == pytest.approx(60, rel=0.01)
+    assert gm < 0 and pm < 0                                            # the peak crosses back above 1

@@ -28,6 +28,7 @@ from ..config.schema import TurretConfig
 
 PHASE_MARGIN_DEG = 45.0
 GAIN_MARGIN_DB = 8.0
+NOTCH_DEPTH_DB = 20.0
 
 
 @dataclass(frozen=True)
@@ -39,11 +40,26 @@ class LoopModel:
     gyro_bandwidth_hz: float | None
     period_s: float
     delay_periods: float = 1.0    # computation and bus, beyond the zero-order hold's half period
+    resonance_hz: float | None = None    # identified two-mass resonance (sensors on the load)
+    damping_ratio: float | None = None
+    notch: tuple[float, float, float] | None = None   # (f0, width, depth) on the rate loop's output
+
+    def with_notch(self, notch: tuple[float, float, float] | None) -> "LoopModel":
+        import dataclasses
+        return dataclasses.replace(self, notch=notch)
 
     def rate_plant(self, w: np.ndarray) -> np.ndarray:
-        """Current command to measured rate, at angular frequencies ``w``."""
+        """Current command to measured rate, at angular frequencies ``w`` (the notch, where
+        there is one, included: it sits between the PI and the driver)."""
         s = 1j * w
         g = self.newton_metre_per_amp / (self.inertia_kg_m2 * s + self.viscous_n_m_s_rad)
+        if self.resonance_hz:
+            wr, z = 2 * math.pi * self.resonance_hz, self.damping_ratio or 0.0
+            g = g * (2 * z * wr * s + wr * wr) / (s * s + 2 * z * wr * s + wr * wr)
+        if self.notch is not None:
+            from ..control.notch import Notch
+            n = Notch(*self.notch, self.period_s)
+            g = g * np.array([n.response(x / (2 * math.pi)) for x in np.atleast_1d(w)])
         g = g / (1 + s / (2 * math.pi * self.current_bandwidth_hz))
         if self.gyro_bandwidth_hz:
             g = g / (1 + s / (2 * math.pi * self.gyro_bandwidth_hz))
@@ -52,19 +68,22 @@ class LoopModel:
 
 def margins(L: np.ndarray, w: np.ndarray) -> tuple[float, float, float]:
     """(phase margin [°], gain margin [dB], gain crossover [rad/s]) of the open loop ``L`` on the
-    ascending grid ``w``; a margin that does not exist on the grid is ``inf``."""
+    ascending grid ``w``: the least over every gain crossover and every phase crossing of
+    −180° (mod 360°: a resonance past the crossover can bring the loop back above 1 there); a
+    margin that does not exist on the grid is ``inf``; the crossover is the first one."""
     mag = np.abs(L)
     phase = np.unwrap(np.angle(L))
     pm, wc = math.inf, math.nan
-    cross = np.nonzero((mag[:-1] >= 1) & (mag[1:] < 1))[0]
-    if len(cross):
-        k = cross[0]
-        wc = float(w[k])
-        pm = float(np.degrees(phase[k]) + 180.0)
+    cross = np.nonzero((mag[:-1] >= 1) != (mag[1:] >= 1))[0]
+    for j, k in enumerate(cross):
+        if j == 0:
+            wc = float(w[k])
+        p = (math.degrees(phase[k]) + 180.0) % 360.0
+        pm = min(pm, p if p <= 180.0 else p - 360.0)
     gm = math.inf
-    pc = np.nonzero((phase[:-1] > -math.pi) & (phase[1:] <= -math.pi))[0]
-    if len(pc):
-        gm = float(-20 * np.log10(mag[pc[0]]))
+    turns = np.floor((phase + math.pi) / (2 * math.pi))     # which −180° − k·360° the phase is past
+    for k in np.nonzero(turns[:-1] != turns[1:])[0]:
+        gm = min(gm, float(-20 * np.log10(mag[k + 1])))
     return pm, gm, wc
 
 
@@ -99,6 +118,7 @@ class Tuning:
     position_margins: tuple[float, float]
     position_bandwidth_hz: float
     rate_kept: bool = False     # the rate loop is the configured one (not designed)
+    notch: tuple[float, float, float] | None = None   # (f0, width, depth) the design puts on the rate loop
 
 
 def tune(model: LoopModel, pm_deg: float = PHASE_MARGIN_DEG, gm_db: float = GAIN_MARGIN_DB,
@@ -106,7 +126,11 @@ def tune(model: LoopModel, pm_deg: float = PHASE_MARGIN_DEG, gm_db: float = GAIN
     """The highest rate-loop bandwidth, then the highest position crossover, with both margins.
     ``rate_gains``: keep the rate loop with these ``(kp, ki)`` (the configured one: its noise
     stays as it is), refused if it lacks the margins; the position loop designed on it.
-    ``kp_max``: no position kP above this (the daemon's bound on a commanded kP)."""
+    ``kp_max``: no position kP above this (the daemon's bound on a commanded kP). A model with a
+    resonance and no notch gets one at it (half its frequency wide, 20 dB deep) before the
+    design."""
+    if model.resonance_hz and model.notch is None:
+        model = model.with_notch((model.resonance_hz, 0.5 * model.resonance_hz, NOTCH_DEPTH_DB))
     w = _grid(model)
     best = None
     nyquist_hz = 0.5 / model.period_s
@@ -139,7 +163,8 @@ def tune(model: LoopModel, pm_deg: float = PHASE_MARGIN_DEG, gm_db: float = GAIN
     if pos is None:
         raise ValueError(f"no position-loop crossover has {pm_deg:g}° and {gm_db:g} dB of margin")
     kp, ki, ppm, pgm, wcx = pos
-    return Tuning(f_r, rkp, rki, (rpm, rgm), kp, ki, (ppm, pgm), wcx / (2 * math.pi), rate_gains is not None)
+    return Tuning(f_r, rkp, rki, (rpm, rgm), kp, ki, (ppm, pgm), wcx / (2 * math.pi), rate_gains is not None,
+                  model.notch)
 
 
 def configured_tuning(model: LoopModel, cfg: TurretConfig, axis: str) -> Tuning:
@@ -148,21 +173,27 @@ def configured_tuning(model: LoopModel, cfg: TurretConfig, axis: str) -> Tuning:
     a = cfg.axes[axis]
     rkp, rki = rate_loop_gains(a)
     kp, ki = a.control.cascade.kp, a.control.cascade.ki
+    r = a.control.rate
+    notch = None if r.notch_hz is None else (
+        r.notch_hz, r.notch_width_hz if r.notch_width_hz is not None else 0.5 * r.notch_hz, r.notch_depth_db)
+    model = model.with_notch(notch)
     w = _grid(model)
     rpm, rgm, rwc = margins(rate_loop(model, rkp, rki, w), w)
     ppm, pgm, pwc = margins(position_loop(model, rkp, rki, kp, ki, w), w)
     # the bandwidth the rate loop's kp stands for in the design's terms (kp = J·ωr/(N·Kt)): the
     # configured bandwidth_hz, or what explicit gains amount to
     f_r = rkp * model.newton_metre_per_amp / model.inertia_kg_m2 / (2 * math.pi)
-    return Tuning(f_r, rkp, rki, (rpm, rgm), kp, ki, (ppm, pgm), pwc / (2 * math.pi))
+    return Tuning(f_r, rkp, rki, (rpm, rgm), kp, ki, (ppm, pgm), pwc / (2 * math.pi), notch=notch)
 
 
 def loop_model(cfg: TurretConfig, axis: str, inertia_kg_m2: float, viscous_n_m_s_rad: float,
-               delay_periods: float = 1.0) -> LoopModel:
+               delay_periods: float = 1.0, resonance_hz: float | None = None,
+               damping_ratio: float | None = None) -> LoopModel:
     from ..control.build import inertia_ff
     a = cfg.axes[axis]
     return LoopModel(inertia_kg_m2, viscous_n_m_s_rad, inertia_ff(a).newton_metre_per_amp,
-                     a.driver.current_loop_bandwidth_hz, a.gyro.bandwidth_hz, cfg.period_s, delay_periods)
+                     a.driver.current_loop_bandwidth_hz, a.gyro.bandwidth_hz, cfg.period_s, delay_periods,
+                     resonance_hz, damping_ratio)
 
 
 def predicted_step(model: LoopModel, t: Tuning, amplitude_rad: float, duration_s: float,
@@ -185,10 +216,15 @@ def predicted_step(model: LoopModel, t: Tuning, amplitude_rad: float, duration_s
 
 
 def tuning_toml(axis: str, t: Tuning) -> str:
-    rate = (f"# rate loop kept as configured: margins {t.rate_margins[0]:.1f}°, {t.rate_margins[1]:.1f} dB\n"
-            if t.rate_kept else
-            f"rate = {{ bandwidth_hz = {t.rate_bandwidth_hz:.4g} }}   # kp {t.rate_kp:.4g} A/(rad/s), ki "
-            f"{t.rate_ki:.4g} A/rad; margins {t.rate_margins[0]:.1f}°, {t.rate_margins[1]:.1f} dB\n")
+    notch = "" if t.notch is None else (f"notch_hz = {t.notch[0]:.4g}, notch_width_hz = {t.notch[1]:.4g}, "
+                                        f"notch_depth_db = {t.notch[2]:.3g}")
+    if t.rate_kept:
+        rate = (f"rate = {{ {notch} }}   # " if notch else "# ") + (
+            f"rate loop kept as configured: margins {t.rate_margins[0]:.1f}°, {t.rate_margins[1]:.1f} dB\n")
+    else:
+        rate = (f"rate = {{ bandwidth_hz = {t.rate_bandwidth_hz:.4g}{', ' + notch if notch else ''} }}   # kp "
+                f"{t.rate_kp:.4g} A/(rad/s), ki {t.rate_ki:.4g} A/rad; margins {t.rate_margins[0]:.1f}°, "
+                f"{t.rate_margins[1]:.1f} dB\n")
     return (f"# designed by turretd tune --offline: phase margin ≥ {PHASE_MARGIN_DEG:g}°, gain margin ≥ "
             f"{GAIN_MARGIN_DB:g} dB\n"
             f"[axes.{axis}.control]\n"
@@ -204,6 +240,8 @@ def with_tuning(cfg: TurretConfig, axis: str, t: Tuning) -> TurretConfig:
     c = a.control
     rate = c.rate if t.rate_kept else msgspec.structs.replace(
         c.rate, bandwidth_hz=t.rate_bandwidth_hz, kp_a_per_rad_s=None, ki_a_per_rad=None)
+    if t.notch is not None:
+        rate = msgspec.structs.replace(rate, notch_hz=t.notch[0], notch_width_hz=t.notch[1], notch_depth_db=t.notch[2])
     control = msgspec.structs.replace(c, rate=rate, cascade=msgspec.structs.replace(c.cascade, kp=t.kp, ki=t.ki))
     axes = dict(cfg.axes)
     axes[axis] = msgspec.structs.replace(a, control=control)

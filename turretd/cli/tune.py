@@ -50,7 +50,9 @@ def tune_cmd(offline, turret, axis, amplitude, band_rad, duration, delay_periods
                                    f"tune designs the cascade's rate loop and position law")
     try:
         ident = run_identify(cfg, IdentifySpec(axis))
-        model = T.loop_model(cfg, axis, ident.inertia_kg_m2, ident.viscous_n_m_s_rad, delay_periods)
+        res = ident.resonance
+        model = T.loop_model(cfg, axis, ident.inertia_kg_m2, ident.viscous_n_m_s_rad, delay_periods,
+                             res.resonance_hz if res is not None else None, res.damping_ratio if res is not None else None)
         hand = T.configured_tuning(model, cfg, axis)
         # The position kP stays within what the daemon takes as a commanded kP (half the rate
         # loop's bandwidth): with the rate loop kept, that bound is the configured loop's.
@@ -67,11 +69,13 @@ def tune_cmd(offline, turret, axis, amplitude, band_rad, duration, delay_periods
         return {"rate_bandwidth_hz": t.rate_bandwidth_hz, "rate_kp_a_per_rad_s": t.rate_kp, "rate_ki_a_per_rad": t.rate_ki,
                 "rate_phase_margin_deg": t.rate_margins[0], "rate_gain_margin_db": t.rate_margins[1],
                 "kp": t.kp, "ki": t.ki, "phase_margin_deg": t.position_margins[0],
-                "gain_margin_db": t.position_margins[1], "bandwidth_hz": t.position_bandwidth_hz}
+                "gain_margin_db": t.position_margins[1], "bandwidth_hz": t.position_bandwidth_hz,
+                "notch": None if t.notch is None else {"hz": t.notch[0], "width_hz": t.notch[1], "depth_db": t.notch[2]}}
 
     out = {"turret": cfg.name, "axis": axis, "delay_periods": delay_periods, "rate_loop": rate_loop,
            "identified": {"inertia_kg_m2": ident.inertia_kg_m2, "viscous_n_m_s_rad": ident.viscous_n_m_s_rad,
-                          "coulomb_n_m": ident.coulomb_n_m},
+                          "coulomb_n_m": ident.coulomb_n_m, "resonance_hz": ident.resonance_hz,
+                          "damping_ratio": None if ident.resonance is None else ident.resonance.damping_ratio},
            **gains(tuned),
            "predicted_step": T.predicted_step(model, tuned, amplitude, duration, band_rad),
            "measured_step": checks[("designed", "step")], "measured_move": checks[("designed", "move")],
@@ -89,14 +93,18 @@ def tune_cmd(offline, turret, axis, amplitude, band_rad, duration, delay_periods
         click.echo(json.dumps(out))
         return
     c = out["configured"]
+    res_text = "" if ident.resonance_hz is None else (
+        f", resonance {ident.resonance_hz:.1f} Hz (damping {ident.resonance.damping_ratio:.3g})")
     click.echo(f"turret {cfg.name}, axis {axis}: J {ident.inertia_kg_m2:.4g} kg·m², b {ident.viscous_n_m_s_rad:.3g} "
-               f"N·m·s/rad identified; dead time {delay_periods:g} period(s) + hold")
+               f"N·m·s/rad{res_text} identified; dead time {delay_periods:g} period(s) + hold")
     click.echo(f"{'':<34}{'designed':>12}{'configured':>12}")
 
     def row(label, a, b, fmt="{:.4g}"):
         f = lambda v: "—" if v is None else fmt.format(v)   # noqa: E731
         click.echo(f"{label:<34}{f(a):>12}{f(b):>12}")
     row("rate loop bandwidth [Hz]", tuned.rate_bandwidth_hz, hand.rate_bandwidth_hz)
+    if tuned.notch is not None or hand.notch is not None:
+        row("rate loop notch [Hz]", tuned.notch and tuned.notch[0], hand.notch and hand.notch[0])
     row("rate loop phase margin [°]", tuned.rate_margins[0], hand.rate_margins[0], "{:.1f}")
     row("rate loop gain margin [dB]", tuned.rate_margins[1], hand.rate_margins[1], "{:.1f}")
     row("position kP [(rad/s)/rad]", tuned.kp, hand.kp)
