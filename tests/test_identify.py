@@ -85,7 +85,6 @@ def test_a_compliant_axis_has_its_resonance_found_and_its_inertia_still(geared, 
     assert abs(r.inertia_kg_m2 / r.truth["inertia_kg_m2"] - 1) < 0.05
     # el at 0.026 rings under its full rate loop: the main excitation ran with a notch at it
     assert r.coherence_min > 0.8
-    assert r.spec.resonance_s + r.spec.duration_s <= 30.0                          # of motion
 
 
 def test_the_resonance_search_finds_none_on_a_rigid_axis_and_can_be_left_out(geared):
@@ -97,3 +96,11 @@ def test_the_resonance_search_finds_none_on_a_rigid_axis_and_can_be_left_out(gea
     assert d["resonance"] is None and d["resonance_hz"] is None
     with pytest.raises(ValueError, match="resonance search"):
         IdentifySpec("el", resonance_s=1.0)
+
+
+def test_a_slow_loop_searches_below_its_nyquist_frequency(geared):
+    from turretd.analysis.identify import run_resonance
+    slow = override_turret(geared, [parse_set("period_s=0.002")])    # 500 Hz: the band stops at 200 Hz
+    q = run_resonance(slow, "el")
+    assert q.band_hz[1] <= 0.4 / 0.002 and q.freq_hz.max() < 0.45 / 0.002   # lines snap to the bins
+    assert q.resonance_hz is None

@@ -111,12 +111,11 @@ def test_adaptation_is_built_only_where_configured():
 # settles into 0.1 mrad, so that settling measures the payload and not a creep; the cascade
 # anti-windup (on by default) keeps the first, current-limited move after the change from
 # winding the position integral up.
-DESIGNED: list[str] = []
 
 
 @pytest.fixture(scope="module")
 def heavier():
-    cfg = override_turret(load_turret("geared-50kg"), set_overrides(DESIGNED))
+    cfg = load_turret("geared-50kg")
     return cfg, payload_report(cfg, PayloadSpec(("az", "el"), scale=1.5, moves_before=2, moves_after=4))
 
 
@@ -138,7 +137,7 @@ def test_after_a_heavier_payload_the_adaptive_loop_settles_as_before_and_fixed_g
 
 
 def test_a_lighter_payload_is_found_too():
-    cfg = override_turret(load_turret("geared-50kg"), set_overrides(DESIGNED))
+    cfg = load_turret("geared-50kg")
     rep = payload_report(cfg, PayloadSpec(("az",), scale=0.7, moves_before=2, moves_after=3))
     a = rep["axes"]["az"]
     assert a["adaptive"]["moves"][-1]["inertia_estimate_kg_m2"] == pytest.approx(load_inertia_total(cfg, "az", 0.7), rel=0.03)
@@ -150,7 +149,7 @@ def test_the_cli_prints_both_loops_and_refuses_what_it_cannot_run():
 
     from turretd.cli.main import cli
     r = CliRunner().invoke(cli, ["adapt", "--offline", "--axis", "el", "--moves-before", "1", "--moves-after", "2",
-                                 "--json"] + sum((["--set", s] for s in DESIGNED), []))
+                                 "--json"] )
     assert r.exit_code == 0, r.output
     import json
     out = json.loads(r.output)
@@ -193,3 +192,36 @@ def test_the_axis_sets_the_inner_limit_from_its_rate_loop_unless_configured_off(
             ctl.update(1.0, 0.0, 0.0, c.period_s)   # a 1 rad step saturates the current
         assert ctl.rate_loop.saturated
         assert (ctl.law.inner_limit == 1.0) is expect
+
+
+def test_a_gap_in_the_controller_s_running_does_not_read_as_an_acceleration():
+    """Disabled mid-move (or a stop ramp, or a LOS mode driving the rate loop): the filters
+    restart instead of seeing the jump from the last moving sample to rest."""
+    cfg = override_turret(load_turret("geared-50kg"), set_overrides(["axes.az.control.inertia_adaptation.enabled=true"]))
+    for gap in ("reset", "other driver"):
+        ctl = build_axis_controller(cfg.axes["az"], cfg.period_s)
+        ad = ctl.adaptation
+        for k in range(200):          # moving at 1.15 rad/s, steadily
+            ctl.update(k * 1.15e-3 + 0.01, k * 1.15e-3, 1.15, cfg.period_s, 1.15)
+        before, j = ad.estimator.updates, ad.inertia_kg_m2
+        if gap == "reset":
+            ctl.reset()
+        else:
+            ctl.rate_loop.update(0.0, cfg.period_s)      # a stop ramp drove it to 0 A
+            ctl.rate_loop.output = 0.0
+        for _ in range(200):          # then at rest, no current
+            ctl.update(0.2, 0.2, 0.0, cfg.period_s)
+        assert ad.estimator.updates == before, gap
+        assert ad.inertia_kg_m2 == j
+
+
+@pytest.mark.parametrize("sets,key", [
+    (["axes.az.control.inertia_adaptation.enabled=true", "axes.az.control.inertia_adaptation.filter_hz=300"],
+     "axes.az.control.inertia_adaptation.filter_hz"),
+    (["axes.az.control.inertia_adaptation.enabled=true", "axes.az.control.controller=adaptive"],
+     "axes.az.control.inertia_adaptation.enabled"),
+    (["axes.az.control.rate.notch_width_hz=40"], "axes.az.control.rate.notch_width_hz")])
+def test_a_bad_adaptation_or_notch_setting_fails_at_load_with_its_key_path(sets, key):
+    from turretd.config.load import ConfigError
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        override_turret(load_turret("geared-50kg"), set_overrides(sets))

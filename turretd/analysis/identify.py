@@ -272,14 +272,15 @@ class ResonanceResult:
     freq_hz: np.ndarray = field(repr=False)
     ratio: np.ndarray = field(repr=False)        # complex: measured over the rigid body
     coherence: np.ndarray = field(repr=False)
+    band_hz: tuple[float, float] = RESONANCE_BAND_HZ
 
     def as_dict(self) -> dict:
         return {"resonance_hz": self.resonance_hz, "damping_ratio": self.damping_ratio,
                 "resonance_stderr_hz": self.resonance_stderr_hz, "peak_ratio": self.peak_ratio,
-                "coherence_min": self.coherence_min, "band_hz": list(RESONANCE_BAND_HZ)}
+                "coherence_min": self.coherence_min, "band_hz": list(self.band_hz)}
 
 
-RESONANCE_PERIOD = 1024       # samples per period of the search's periodic multisine (0.98 Hz lines at 1 kHz)
+RESONANCE_PERIOD = 1024       # samples per period of the search's periodic multisine at 1 kHz (0.98 Hz lines)
 RESONANCE_LINES = 32
 RESONANCE_SNR = 4.0           # a line whose mean response is below this many standard errors is left out
 
@@ -310,12 +311,16 @@ def run_resonance(cfg: TurretConfig, axis: str, duration_s: float = 6.0, current
     lim = a.limits
     lo = lim.position_min_rad if lim.position_min_rad is not None else -math.pi
     hi = lim.position_max_rad if lim.position_max_rad is not None else math.pi
-    npp = RESONANCE_PERIOD
+    npp = max(256, int(round(RESONANCE_PERIOD * 1e-3 / period)))   # about 1 s, whatever the loop rate
     periods = int(duration_s / (npp * period)) - 1        # the first period is the transient
     if periods < 3:
         raise ValueError(f"the resonance search needs at least {4 * npp * period:g} s")
     df = 1.0 / (npp * period)
-    bins = np.unique(np.round(np.geomspace(*RESONANCE_BAND_HZ, RESONANCE_LINES) / df).astype(int))
+    band = (RESONANCE_BAND_HZ[0], min(RESONANCE_BAND_HZ[1], 0.4 / period))   # below Nyquist, with room
+    if band[1] <= 2 * band[0]:
+        raise ValueError(f"a loop at {1 / period:g} Hz is too slow for the resonance search over "
+                         f"{RESONANCE_BAND_HZ[0]:g}-{RESONANCE_BAND_HZ[1]:g} Hz: use --resonance-search 0s")
+    bins = np.unique(np.round(np.geomspace(*band, RESONANCE_LINES) / df).astype(int))
     phases = np.random.default_rng(seed).uniform(0, 2 * np.pi, len(bins))
     tt = np.arange(npp) * period
     one = sum(np.sin(2 * np.pi * k * df * tt + p) for k, p in zip(bins, phases))
@@ -367,8 +372,8 @@ def run_resonance(cfg: TurretConfig, axis: str, duration_s: float = 6.0, current
             d = (m - rn) / np.abs(rn)
             return np.concatenate([d.real, d.imag])
         sol = optimize.least_squares(resid, [float(f[k_peak]), 0.5 / peak, 1.0, 0.0],
-                                     bounds=([RESONANCE_BAND_HZ[0], 1e-4, 0.2, -2 * period],
-                                             [RESONANCE_BAND_HZ[1], 2.0, 5.0, 2 * period]))
+                                     bounds=([band[0], 1e-4, 0.2, -2 * period],
+                                             [band[1], 2.0, 5.0, 2 * period]))
         res_hz, zeta = float(sol.x[0]), float(sol.x[1])
         dof = max(1, 2 * len(rn) - 4)
         s2 = float(np.sum(sol.fun ** 2)) / dof
@@ -378,7 +383,7 @@ def run_resonance(cfg: TurretConfig, axis: str, duration_s: float = 6.0, current
             se_hz = None
     quality = snr / (1 + snr)
     return ResonanceResult(res_hz, zeta, se_hz, peak, float(np.min(quality[good])) if good.any() else 0.0,
-                           f, ratio, quality)
+                           f, ratio, quality, band)
 
 
 def two_mass_resonance(cfg: TurretConfig, axis: str) -> dict | None:

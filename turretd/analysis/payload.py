@@ -50,13 +50,13 @@ class PayloadSpec:
             raise ValueError("the band must be > 0 and below the amplitude")
 
 
-def adaptive_config(cfg: TurretConfig, axes) -> TurretConfig:
-    """``cfg`` with ``control.inertia_adaptation.enabled`` on ``axes``."""
+def adaptive_config(cfg: TurretConfig, axes, enabled: bool = True) -> TurretConfig:
+    """``cfg`` with ``control.inertia_adaptation.enabled`` set to ``enabled`` on ``axes``."""
     new = dict(cfg.axes)
     for name in axes:
         a = cfg.axes[name]
         ctl = msgspec.structs.replace(a.control, inertia_adaptation=msgspec.structs.replace(
-            a.control.inertia_adaptation, enabled=True))
+            a.control.inertia_adaptation, enabled=enabled))
         new[name] = msgspec.structs.replace(a, control=ctl)
     return msgspec.structs.replace(cfg, axes=new)
 
@@ -153,7 +153,8 @@ def payload_report(cfg: TurretConfig, spec: PayloadSpec) -> dict:
         if a.control.structure != "cascade" or a.control.controller not in ("pid", "kalman-pi"):
             raise ValueError(f"{cfg.name} {name}: the inertia adaptation runs on the cascade with a pid or "
                              f"kalman-pi law, not {a.control.structure}/{a.control.controller}")
-    runs = {"fixed": run_series(cfg, spec), "adaptive": run_series(adaptive_config(cfg, spec.axes), spec)}
+    runs = {"fixed": run_series(adaptive_config(cfg, spec.axes, False), spec),
+            "adaptive": run_series(adaptive_config(cfg, spec.axes), spec)}
     out = {"turret": cfg.name, "amplitude_rad": spec.amplitude_rad, "payload_scale": spec.scale,
            "moves_before": spec.moves_before, "moves_after": spec.moves_after, "interval_s": spec.interval_s,
            "settling_band_rad": spec.band_rad, "axes": {}}

@@ -184,6 +184,18 @@ def _resolve(cfg: TurretConfig, source: str) -> TurretConfig:
             if r.notch_width_hz is not None and r.notch_width_hz >= 2 * r.notch_hz:
                 raise ConfigError(f"axes.{name}.control.rate.notch_width_hz", f"{r.notch_width_hz} Hz is not "
                                   f"below twice the notch's centre ({2 * r.notch_hz:g} Hz)", source)
+        if r.notch_hz is None and r.notch_width_hz is not None:
+            raise ConfigError(f"axes.{name}.control.rate.notch_width_hz", "a width without notch_hz: set the "
+                              "notch's centre too", source)
+        ia = axis.control.inertia_adaptation
+        if ia.enabled:
+            if ia.filter_hz >= 0.25 / cfg.period_s:
+                raise ConfigError(f"axes.{name}.control.inertia_adaptation.filter_hz", f"{ia.filter_hz} Hz is not "
+                                  f"below a quarter of the loop rate ({0.25 / cfg.period_s:g} Hz)", source)
+            if axis.control.structure != "cascade" or axis.control.controller not in ("pid", "kalman-pi"):
+                raise ConfigError(f"axes.{name}.control.inertia_adaptation.enabled", "the inertia adaptation runs "
+                                  "on the cascade structure with the pid or kalman-pi law, not "
+                                  f"{axis.control.structure}/{axis.control.controller}", source)
         m = axis.mechanics
         if m.stiffness_n_m_rad is None:
             for key in ("shaft_damping_n_m_s_rad", "backlash_rad", "stribeck_n_m"):

@@ -187,7 +187,7 @@ class InertiaAdaptationConfig(_Base, kw_only=True):
     enabled: _d(bool, "estimate the inertia online and scale the rate loop by it [flag]") = False
     filter_hz: _f(gt=0, desc="bandwidth of the low-pass filter every signal of the torque "
                              "balance goes through [Hz]; below a quarter of the loop rate") = 10.0
-    forgetting: _f(gt=0, hi=1, desc="forgetting factor per estimating sample (1 = none; 0.999 "
+    forgetting: _f(gt=0, hi=1, desc="forgetting factor per estimating sample (1 = none; 0.995 "
                                     "remembers about 200 samples: the accelerating part of one move) [1]") = 0.995
     accel_min_rad_s2: _f(gt=0, desc="the estimate moves only while the filtered acceleration is "
                                     "at least this [rad/s²]") = 1.0

@@ -57,7 +57,7 @@ class AxisController:
         each period the current commanded the period before, the rate and the position.
         ``inner_anti_windup`` (cascade): while the rate loop's output is at its limit, the
         position law's integral does not advance in that direction (the law's
-        ``inner_limit``). ``approach_accel`` [rad/s²] (cascade): the law's rate command is also
+        ``inner_limit``). ``approach_accel`` [rad/s²] (cascade, with ``rate_feedforward``): the law's rate command is also
         limited to ``√(2·a·|e|)``, the rate from which the axis can stop at ``a`` within the
         error, so a large error (a raw step) is closed without overshooting it; below
         ``2·a/kP²`` the law is linear and this does not act."""
@@ -75,7 +75,10 @@ class AxisController:
         self.friction_feedforward = friction_feedforward if rate_loop is not None else None
         self.adaptation = adaptation if rate_loop is not None else None
         self.inner_anti_windup = inner_anti_windup and rate_loop is not None and hasattr(law, "inner_limit")
-        self.approach_accel = approach_accel if rate_loop is not None and hasattr(law, "output_limit") else None
+        # Only with the rate fed forward: without it the law alone carries a jog's rate, and
+        # √(2·a·|e|) would hold a following error of rate²/(2a) (0.4 rad at 2 rad/s and 5 rad/s²).
+        self.approach_accel = (approach_accel if rate_loop is not None and self.rate_feedforward
+                               and hasattr(law, "output_limit") else None)
         self._law_limit = getattr(law, "output_limit", None)
         self.reset()
 
@@ -89,6 +92,8 @@ class AxisController:
         self.feedback.reset()
         if self.rate_loop is not None:
             self.rate_loop.reset()
+        if getattr(self, "adaptation", None) is not None:
+            self.adaptation.restart()
         self.error = self.position_output = self.command = self.filtered_position = 0.0
 
     def update(self, reference_rad: float, position_rad: float, rate_rad_s: float,
@@ -110,7 +115,12 @@ class AxisController:
         if rl is not None:
             ad = self.adaptation
             if ad is not None:
-                ad.observe(self.command, rate_rad_s, position_rad)
+                if rl.output != self.command:
+                    # Something else drove the rate loop last period (a stop ramp, a LOS mode)
+                    # or it was reset: this controller's last command is not what flowed.
+                    ad.restart()
+                else:
+                    ad.observe(self.command, rate_rad_s, position_rad)
             if self.rate_feedforward and reference_rate_rad_s:
                 u += reference_rate_rad_s
                 lim = self.rate_command_limit

@@ -95,6 +95,13 @@ class InertiaRLS:
     def unbalance_n_m(self) -> float:
         return self.theta[2]
 
+    def restart(self) -> None:
+        """Forget the filters' history (the estimate is kept): the next sample starts them
+        again at rest on itself. For a controller that did not run the periods before (idle,
+        a stop ramp, a LOS mode): a jump in the signals across that gap would read as an
+        acceleration that never was."""
+        self._x = None
+
     def _filter(self, signals: tuple[float, ...]) -> None:
         x = self._x
         if x is None:
@@ -156,6 +163,9 @@ class InertiaAdaptation:
     @property
     def inertia_kg_m2(self) -> float:
         return self.estimator.theta[0]
+
+    def restart(self) -> None:
+        self.estimator.restart()
 
     def observe(self, current_a: float, rate_rad_s: float, angle_rad: float) -> None:
         est = self.estimator

@@ -151,6 +151,9 @@ def _gains(d, cmd, targets) -> dict:
     if ctl.command_kind != ax.controller.command_kind:
         return C.refuse("the new controller drives the motor differently; restart with a new config")
     ax.controller, ax.choice = ctl, new
+    # the drive's acceleration limit reads the inertia estimate of the controller in charge
+    from ..control.build import drive_accel_limit
+    ax.generator.drive_accel = drive_accel_limit(ax.config, inertia_source=ctl.adaptation)
     d.event("gains", ax.name, None, f"controller {new.controller or ax.config.control.controller}, "
                                     f"kp {new.kp}, ki {new.ki}, kd {new.kd}")
     return {"ok": True, **gains(ax)}
