@@ -103,8 +103,12 @@ def test_gains_only_while_idle_and_faults_only_clear_when_the_cause_is_gone(daem
     ask(daemon, "enable", axis="az")
     assert "disable it first" in ask(daemon, "gains", axis="az", kp=5.0)["reason"]
     ask(daemon, "disable", axis="az")
+    rate_loop = daemon.by_name["az"].controller.rate_loop
     r = ask(daemon, "gains", axis="az", kp=20.0, controller="pid")
     assert r["ok"] and r["kp"] == 20.0 and r["controller"] == "pid"
+    # the new law drives the same rate loop, the one the LOS loop holds too
+    assert daemon.by_name["az"].controller.rate_loop is rate_loop
+    assert daemon.sight.loop.az.rate_loop is rate_loop
     r = ask(daemon, "gains", axis="az", controller="fuzzy")
     assert not r["ok"] and "controller must be one of" in r["reason"]
     assert ask(daemon, "gains", axis="az")["controller"] == "pid"  # the refused change left the last one

@@ -150,6 +150,16 @@ def _gains(d, cmd, targets) -> dict:
         return C.refuse(str(err))
     if ctl.command_kind != ax.controller.command_kind:
         return C.refuse("the new controller drives the motor differently; restart with a new config")
+    old_rl = ax.controller.rate_loop
+    if ctl.rate_loop is not None and old_rl is not None:
+        # The rate loop is not what `gains` changes: the new position law drives the same
+        # RatePI object (at the configured gains, state cleared), so the LOS loop and the stop
+        # ramp, which hold it, drive the one the joint modes do.
+        old_rl.kp, old_rl.ki = ctl.rate_loop.kp, ctl.rate_loop.ki
+        old_rl.reset()
+        ctl.rate_loop = old_rl
+        if ctl.adaptation is not None:
+            ctl.adaptation.rate_loop = old_rl
     ax.controller, ax.choice = ctl, new
     # the drive's acceleration limit reads the inertia estimate of the controller in charge
     from ..control.build import drive_accel_limit
