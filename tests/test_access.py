@@ -19,6 +19,12 @@ CLI = [sys.executable, "-m", "turretd.cli.main"]
 def _write_config(tmp_path, access: str) -> str:
     text = (config_dir() / "hil.toml").read_text()
     text = text.replace('turret = "geared-50kg"', f'turret = "{config_dir() / "turrets" / "geared-50kg.toml"}"')
+    # This test is about who may do what, over real processes. On a starved host (a fresh
+    # clone's run with a CPU hog, at a slow moment of the VM) the simulator once went 0.2 s
+    # without sending driver feedback, and the daemon rightly latched stale_feedback; the
+    # staleness faults are tested in simulated time (test_faults.py), so here they get room.
+    assert "stale_after_s = 0.15" in text
+    text = text.replace("stale_after_s = 0.15", "stale_after_s = 1.0\nfeedback_stale_after_s = 1.0")
     (tmp_path / "users.txt").write_text("alice:alice-secret\nbob:bob-secret\n")
     cfg = tmp_path / "hil.toml"
     cfg.write_text(text + "\n" + access)
