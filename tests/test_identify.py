@@ -59,7 +59,7 @@ def test_the_cli_prints_json_writes_the_model_and_the_plot(tmp_path, geared):
 @pytest.mark.parametrize("args,needle", [
     (["--axis", "az"], "identify runs --offline only"),
     (["--offline", "--axis", "roll"], "has no axis 'roll'"),
-    (["--offline", "--axis", "el", "--sweep-rate", "5"], "does not fit in el's travel"),
+    (["--offline", "--axis", "el", "--sweep-rate", "5"], "el: the sweep's path does not fit in the travel"),
     (["--offline", "--axis", "az", "--duration", "1s"], "at least 4 s of motion"),
     (["--offline", "--axis", "az", "--duration", "4s", "--model", "/nonexistent/az.toml"], "cannot write"),
 ])

@@ -38,14 +38,13 @@ from drivers.protocol import DriveMode
 from plantsim.turret import TurretPlant
 
 from ..config.schema import TurretConfig
+from ..control import excitation as X
 from ..control.build import ControllerChoice, build_axis_controller, inertia_ff
+from ..control.excitation import BAND_HZ, NPERSEG, RESONANCE_BAND_HZ, multisine_hz  # noqa: F401 (the plan's)
 from ..control.motor_model import MotorModel
 
 MOVING_RAD_S = 0.05           # samples slower than this are left out of the friction fit
 RESONANCE_RATIO = 2.0         # measured/fitted magnitude above this (6 dB) is a resonance
-BAND_HZ = (2.5, 40.0)         # the multisine's band (below 2.5 Hz the slow sweep's reversals leak in)
-RESONANCE_BAND_HZ = (20.0, 300.0)   # the resonance search's current multisine
-RESONANCE_GAIN = 0.25         # the rate loop's gains during the search (a lightly damped axis stays quiet)
 
 
 @dataclass(frozen=True)
@@ -102,26 +101,6 @@ class IdentifyResult:
                 "configured": self.truth, "relative_error": errors}
 
 
-NPERSEG = 2048                # Welch segments [samples]: 0.49 Hz bins at 1 kHz
-
-
-def multisine_hz(period_s: float, band_hz: tuple[float, float] = BAND_HZ, lines: int = 24) -> np.ndarray:
-    """The multisine's lines: a log grid of ``lines`` over ``band_hz`` snapped to the Welch bins
-    (each line excites one bin; the frequency response is read at those bins only)."""
-    df = 1.0 / (period_s * NPERSEG)
-    return np.unique(np.round(np.geomspace(*band_hz, lines) / df)) * df
-
-
-def _multisine(duration_s: float, period_s: float, total: float, seed: int,
-               band_hz: tuple[float, float] = BAND_HZ, lines: int = 24) -> np.ndarray:
-    """Sines at :func:`multisine_hz` with random phases, summing to at most ``total``."""
-    t = np.arange(int(round(duration_s / period_s))) * period_s
-    freqs = multisine_hz(period_s, band_hz, lines)
-    phases = np.random.default_rng(seed).uniform(0, 2 * np.pi, len(freqs))
-    x = sum(np.sin(2 * np.pi * f * t + p) for f, p in zip(freqs, phases))
-    return total * x / len(freqs)
-
-
 def configured_mechanics(cfg: TurretConfig, axis: str) -> dict:
     """What the configuration says, in the identified quantities (the simulator's truth)."""
     a = cfg.axes[axis]
@@ -131,48 +110,98 @@ def configured_mechanics(cfg: TurretConfig, axis: str) -> dict:
             "coulomb_n_m": a.mechanics.coulomb_friction_n_m, "unbalance_n_m": a.mechanics.unbalance_torque_n_m}
 
 
+@dataclass
+class ExcitationRecord:
+    """What the daemon has of an excitation, one sample per cycle ``k`` of it: the encoder's
+    position and the gyro's rate read at the cycle, and the driver's current measured over the
+    period before it (what the daemon's state record carries, :mod:`turretd.daemon.record`)."""
+
+    position_rad: np.ndarray
+    rate_rad_s: np.ndarray
+    current_a: np.ndarray
+
+
+def sweep_plan(cfg: TurretConfig, spec: IdentifySpec, start_rad: float, direction: int | None = None):
+    a = cfg.axes[spec.axis]
+    try:
+        return X.SweepExcitation(start_rad, cfg.period_s, spec.duration_s, spec.sweep_rate_rad_s, spec.sweep_hz,
+                                 spec.multisine_rad_s, spec.seed, a.limits.position_min_rad,
+                                 a.limits.position_max_rad, direction)
+    except ValueError as err:
+        raise ValueError(f"{spec.axis}: {err}") from None
+
+
+def resonance_plan(cfg: TurretConfig, axis: str, start_rad: float, duration_s: float = 6.0, current_a: float = 1.2,
+                   seed: int = 2, direction: int | None = None):
+    a = cfg.axes[axis]
+    try:
+        return X.ResonanceExcitation(start_rad, cfg.period_s, duration_s, current_a, seed,
+                                     a.limits.position_min_rad, a.limits.position_max_rad, direction)
+    except ValueError as err:
+        raise ValueError(f"{axis}: {err}") from None
+
+
+def _middle(cfg: TurretConfig, axis: str) -> float:
+    lim = cfg.axes[axis].limits
+    lo = lim.position_min_rad if lim.position_min_rad is not None else -math.pi
+    hi = lim.position_max_rad if lim.position_max_rad is not None else math.pi
+    return 0.5 * (lo + hi)
+
+
+def record_offline(cfg: TurretConfig, axis: str, exc, notch_hz: float | None = None) -> ExcitationRecord:
+    """Run the excitation ``exc`` on the simulator (``axis`` alone, no ship), in simulated time,
+    under the axis's configured rate loop, as the daemon's ``excite`` verb runs it
+    (:mod:`turretd.daemon.exciting`): the same law, the same pairing of samples. ``notch_hz``:
+    a notch on the rate loop there (half as wide, 20 dB) when the configuration has none."""
+    a = cfg.axes[axis]
+    period = cfg.period_s
+    ctl = build_axis_controller(a, period, ControllerChoice(structure="cascade"))
+    rl = ctl.rate_loop
+    if notch_hz is not None and rl.output_filter is None:
+        from ..control.notch import Notch
+        rl.output_filter = Notch(notch_hz, 0.5 * notch_hz, 20.0, period)
+    X.detune(rl, exc)
+    plant = TurretPlant(cfg, [axis], ship=False)
+    plant.axes[0].reset(exc.start)
+    n = exc.cycles
+    th_rec, w_rec, i_rec = np.empty(n), np.empty(n), np.empty(n)
+    for k in range(n):
+        th = plant.read_encoder(0)
+        w = plant.read_gyro(0)
+        th_rec[k], w_rec[k], i_rec[k] = th, w, plant.axes[0].i   # the current over the period before
+        if not exc.lo <= th <= exc.hi:
+            raise RuntimeError(f"the excitation left its envelope [{exc.lo:.3f}, {exc.hi:.3f}] rad on {axis} "
+                               f"at t = {k * period:.3f} s")
+        u = X.command(exc, rl, k, th, w, period)
+        plant.step([DriveMode.CURRENT], [u])
+    return ExcitationRecord(th_rec, w_rec, i_rec)
+
+
 def run_identify(cfg: TurretConfig, spec: IdentifySpec) -> IdentifyResult:
     """Excite ``spec.axis`` of ``cfg`` in simulated time and identify its mechanics."""
+    resonance = None
+    if spec.resonance_s:
+        plan = resonance_plan(cfg, spec.axis, _middle(cfg, spec.axis), spec.resonance_s, spec.resonance_current_a)
+        resonance = fit_resonance(cfg, spec.axis, plan, record_offline(cfg, spec.axis, plan))
+    excursion = spec.sweep_rate_rad_s / (2 * math.pi * spec.sweep_hz)
+    plan = sweep_plan(cfg, spec, _middle(cfg, spec.axis) - excursion, +1)   # the sweep about the middle
+    notch = resonance.resonance_hz if resonance is not None else None   # the rate loop would ring at it
+    return fit_identify(cfg, spec, plan, record_offline(cfg, spec.axis, plan, notch), resonance)
+
+
+def fit_identify(cfg: TurretConfig, spec: IdentifySpec, plan, rec: ExcitationRecord,
+                 resonance: "ResonanceResult | None" = None) -> IdentifyResult:
+    """The mechanics from the record of the sweep ``plan`` (offline or from the daemon)."""
     from scipy import signal
 
     axis_cfg = cfg.axes[spec.axis]
     period = cfg.period_s
-    resonance = run_resonance(cfg, spec.axis, spec.resonance_s, spec.resonance_current_a) if spec.resonance_s else None
-    ctl = build_axis_controller(axis_cfg, period, ControllerChoice(structure="cascade"))
-    rate_loop = ctl.rate_loop
-    if resonance is not None and resonance.resonance_hz is not None and rate_loop.output_filter is None:
-        # the rate loop would ring at it: the main excitation runs with a notch there
-        from ..control.notch import Notch
-        f0 = resonance.resonance_hz
-        rate_loop.output_filter = Notch(f0, 0.5 * f0, 20.0, period)
     n_kt = inertia_ff(axis_cfg).newton_metre_per_amp
-    plant = TurretPlant(cfg, [spec.axis], ship=False)
-    lim = axis_cfg.limits
-    lo = lim.position_min_rad if lim.position_min_rad is not None else -math.pi
-    hi = lim.position_max_rad if lim.position_max_rad is not None else math.pi
-    centre = 0.5 * (lo + hi)
-    excursion = spec.sweep_rate_rad_s / (2 * math.pi * spec.sweep_hz)
-    if centre - 1.2 * excursion < lo or centre + 1.2 * excursion > hi:
-        raise ValueError(f"the sweep's excursion ±{excursion:.3f} rad does not fit in {spec.axis}'s travel "
-                         f"[{lo:g}, {hi:g}] rad: lower --sweep-rate or raise its frequency")
-    plant.axes[0].reset(centre - excursion)   # where the sweep's path starts
-    n = int(round(spec.duration_s / period))
-    t = np.arange(n) * period
-    sweep = spec.sweep_rate_rad_s * np.sin(2 * np.pi * spec.sweep_hz * t)
-    sweep_pos = centre + excursion * (1 - np.cos(2 * np.pi * spec.sweep_hz * t)) - excursion
-    ms = _multisine(spec.duration_s, period, spec.multisine_rad_s, spec.seed)
-    ref = sweep + ms
-    i_rec, w_rec, th_rec, r_rec = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    k_hold = 2.0   # (rad/s)/rad: the weak position loop about the sweep's own path
-    for k in range(n):
-        th = plant.read_encoder(0)
-        w = plant.read_gyro(0)
-        r = ref[k] + k_hold * (sweep_pos[k] - th)
-        u = rate_loop.update(r - w, period)
-        i_rec[k], w_rec[k], th_rec[k], r_rec[k] = plant.axes[0].i, w, th, r   # all at the same instant
-        plant.step([DriveMode.CURRENT], [u])
-        if th < lo or th > hi:
-            raise RuntimeError(f"the excitation left {spec.axis}'s travel at t = {k * period:.3f} s")
+    th_rec, w_rec, i_rec = rec.position_rad, rec.rate_rad_s, rec.current_a
+    n = len(w_rec)
+    if n != plan.cycles:
+        raise ValueError(f"the record has {n} samples; the excitation had {plan.cycles} cycles")
+    ms = plan.exogenous
     # -- time domain: least squares on the torque balance
     skip = int(round(1.0 / period))   # the start-up transient
     # The same linear smoothing on every term of the balance, the acceleration being the
@@ -280,72 +309,43 @@ class ResonanceResult:
                 "coherence_min": self.coherence_min, "band_hz": list(self.band_hz)}
 
 
-RESONANCE_PERIOD = 1024       # samples per period of the search's periodic multisine at 1 kHz (0.98 Hz lines)
-RESONANCE_LINES = 32
 RESONANCE_SNR = 4.0           # a line whose mean response is below this many standard errors is left out
 
 
 def run_resonance(cfg: TurretConfig, axis: str, duration_s: float = 6.0, current_a: float = 1.2,
                   seed: int = 2) -> ResonanceResult:
-    """Hold ``axis`` at the middle of its travel under its rate loop at a quarter of its gains
-    (so that an axis that rings under the full loop stays quiet) and a weak position loop, add
-    a periodic multisine of ``current_a`` (total) over :data:`RESONANCE_BAND_HZ` to the current
-    command, and read, period by period, the response from current to rate at its lines. The
-    periods' mean is the response, their spread its standard error (the gyro's noise); the
-    lines within :data:`RESONANCE_SNR` standard errors are left out. The response is taken
-    against the configured rigid body ``N·Kt/(J·s + b)`` and the gyro's configured filter
-    (what the daemon knows); a peak of the ratio above :data:`RESONANCE_RATIO` is a resonance,
-    whose frequency and damping are fitted there. ``coherence`` holds each line's
-    signal-to-noise ratio over one plus it (1 for a noiseless line)."""
+    """The resonance search (:class:`~turretd.control.excitation.ResonanceExcitation`) on the
+    simulator from the middle of the axis's travel, and its fit (:func:`fit_resonance`)."""
+    plan = resonance_plan(cfg, axis, _middle(cfg, axis), duration_s, current_a, seed)
+    return fit_resonance(cfg, axis, plan, record_offline(cfg, axis, plan))
+
+
+def fit_resonance(cfg: TurretConfig, axis: str, plan, rec: ExcitationRecord) -> ResonanceResult:
+    """The axis held under its rate loop at a quarter of its gains (so that an axis that rings
+    under the full loop stays quiet), moving at a steady rate, with a periodic multisine of
+    current over :data:`RESONANCE_BAND_HZ` added to the current command: the response from
+    current to rate at its lines, read period by period. The periods' mean is the response,
+    their spread its standard error (the gyro's noise); the lines within
+    :data:`RESONANCE_SNR` standard errors are left out. The response is taken against the
+    configured rigid body ``N·Kt/(J·s + b)`` and the gyro's configured filter (what the
+    daemon knows); a peak of the ratio above :data:`RESONANCE_RATIO` is a resonance, whose
+    frequency and damping are fitted there. ``coherence`` holds each line's signal-to-noise
+    ratio over one plus it (1 for a noiseless line)."""
     from scipy import optimize
 
     a = cfg.axes[axis]
     period = cfg.period_s
-    ctl = build_axis_controller(a, period, ControllerChoice(structure="cascade"))
-    rl = ctl.rate_loop
-    rl.kp, rl.ki = RESONANCE_GAIN * rl.kp, RESONANCE_GAIN * rl.ki
-    rl.output_filter = None
     load = inertia_ff(a)
     model = MotorModel.from_config(a.motor, a.mechanics)
-    plant = TurretPlant(cfg, [axis], ship=False)
-    lim = a.limits
-    lo = lim.position_min_rad if lim.position_min_rad is not None else -math.pi
-    hi = lim.position_max_rad if lim.position_max_rad is not None else math.pi
-    npp = max(256, int(round(RESONANCE_PERIOD * 1e-3 / period)))   # about 1 s, whatever the loop rate
-    periods = int(duration_s / (npp * period)) - 1        # the first period is the transient
-    if periods < 3:
-        raise ValueError(f"the resonance search needs at least {4 * npp * period:g} s")
+    npp, periods, bins, band = plan.npp, plan.periods, plan.bins, plan.band
+    if len(rec.rate_rad_s) != plan.cycles:
+        raise ValueError(f"the record has {len(rec.rate_rad_s)} samples; the search had {plan.cycles} cycles")
     df = 1.0 / (npp * period)
-    band = (RESONANCE_BAND_HZ[0], min(RESONANCE_BAND_HZ[1], 0.4 / period))   # below Nyquist, with room
-    if band[1] <= 2 * band[0]:
-        raise ValueError(f"a loop at {1 / period:g} Hz is too slow for the resonance search over "
-                         f"{RESONANCE_BAND_HZ[0]:g}-{RESONANCE_BAND_HZ[1]:g} Hz: use --resonance-search 0s")
-    bins = np.unique(np.round(np.geomspace(*band, RESONANCE_LINES) / df).astype(int))
-    phases = np.random.default_rng(seed).uniform(0, 2 * np.pi, len(bins))
-    tt = np.arange(npp) * period
-    one = sum(np.sin(2 * np.pi * k * df * tt + p) for k, p in zip(bins, phases))
-    one = current_a * one / np.max(np.abs(one))
-    n = (periods + 1) * npp
-    # A steady rate under the multisine, so that the axis never reverses: Coulomb friction is
-    # then a constant torque, not the stick-slip that would blur the response.
-    travel = min(hi - lo, 2 * math.pi)
-    rate = min(0.3, 0.7 * travel / (n * period))
-    start = 0.5 * (lo + hi) - 0.5 * rate * n * period
-    plant.axes[0].reset(start)
-    i_rec, w_rec = np.empty(n), np.empty(n + 1)
-    for k in range(n + 1):
-        th = plant.read_encoder(0)
-        w = plant.read_gyro(0)
-        w_rec[k] = w            # the rate that period k − 1 left
-        if k == n:
-            break
-        u = rl.update(rate + 2.0 * (start + rate * k * period - th) - w, period) + one[k % npp]
-        plant.step([DriveMode.CURRENT], [u])
-        i_rec[k] = plant.axes[0].i   # the current over period k (the driver's loop settles within it)
-        if th < lo or th > hi:
-            raise RuntimeError(f"the resonance search left {axis}'s travel at t = {k * period:.3f} s")
-    I = np.fft.rfft(i_rec[npp:].reshape(periods, npp), axis=1)[:, bins]
-    W = np.fft.rfft(w_rec[npp + 1:].reshape(periods, npp), axis=1)[:, bins]
+    # sample k holds the rate read at cycle k and the current over the period before it: the
+    # periods from the second on (the first is the transient), shifted by one
+    win = slice(npp + 1, npp + 1 + periods * npp)
+    I = np.fft.rfft(rec.current_a[win].reshape(periods, npp), axis=1)[:, bins]
+    W = np.fft.rfft(rec.rate_rad_s[win].reshape(periods, npp), axis=1)[:, bins]
     H = W.mean(axis=0) / I.mean(axis=0)    # the periodic parts (noise averages out of both)
     se = (W / I).std(axis=0, ddof=1) / math.sqrt(periods)
     snr = np.abs(H) / np.maximum(se, 1e-300)
