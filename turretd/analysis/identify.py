@@ -113,12 +113,23 @@ def configured_mechanics(cfg: TurretConfig, axis: str) -> dict:
 @dataclass
 class ExcitationRecord:
     """What the daemon has of an excitation, one sample per cycle ``k`` of it: the encoder's
-    position and the gyro's rate read at the cycle, and the driver's current measured over the
-    period before it (what the daemon's state record carries, :mod:`turretd.daemon.record`)."""
+    position and the gyro's rate read at the cycle, and the current it commanded then (the
+    loop's state record, :mod:`turretd.daemon.record`). The current is the command, not the
+    driver's measurement: the driver's current loop follows its command within a period (its
+    bandwidth is in the kHz), while its feedback comes at 100 Hz (``sim.feedback_rate_hz``;
+    CAN drivers report at such rates), too slow for the multisine's band and far too slow for
+    the resonance search's."""
 
     position_rad: np.ndarray
     rate_rad_s: np.ndarray
-    current_a: np.ndarray
+    command_a: np.ndarray
+
+    @property
+    def current_a(self) -> np.ndarray:
+        """The current over the period before each sample (the command of the cycle before;
+        the first sample repeats its own)."""
+        c = self.command_a
+        return np.concatenate([c[:1], c[:-1]])
 
 
 def sweep_plan(cfg: TurretConfig, spec: IdentifySpec, start_rad: float, direction: int | None = None):
@@ -164,17 +175,17 @@ def record_offline(cfg: TurretConfig, axis: str, exc, notch_hz: float | None = N
     plant = TurretPlant(cfg, [axis], ship=False)
     plant.axes[0].reset(exc.start)
     n = exc.cycles
-    th_rec, w_rec, i_rec = np.empty(n), np.empty(n), np.empty(n)
+    th_rec, w_rec, u_rec = np.empty(n), np.empty(n), np.empty(n)
     for k in range(n):
         th = plant.read_encoder(0)
         w = plant.read_gyro(0)
-        th_rec[k], w_rec[k], i_rec[k] = th, w, plant.axes[0].i   # the current over the period before
         if not exc.lo <= th <= exc.hi:
             raise RuntimeError(f"the excitation left its envelope [{exc.lo:.3f}, {exc.hi:.3f}] rad on {axis} "
                                f"at t = {k * period:.3f} s")
         u = X.command(exc, rl, k, th, w, period)
+        th_rec[k], w_rec[k], u_rec[k] = th, w, u
         plant.step([DriveMode.CURRENT], [u])
-    return ExcitationRecord(th_rec, w_rec, i_rec)
+    return ExcitationRecord(th_rec, w_rec, u_rec)
 
 
 def run_identify(cfg: TurretConfig, spec: IdentifySpec) -> IdentifyResult:

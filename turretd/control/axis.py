@@ -96,6 +96,18 @@ class AxisController:
             self.adaptation.restart()
         self.error = self.position_output = self.command = self.filtered_position = 0.0
 
+    def resume(self) -> None:
+        """Take over again after something else drove the rate loop (an identification
+        excitation): the position law and the feedback filter start afresh from the next
+        sample; the rate loop keeps its integral (the torque that holds the axis)."""
+        self.law.reset()
+        self.feedback.reset()
+        if self.adaptation is not None:
+            self.adaptation.restart()
+        self.error = self.position_output = self.filtered_position = 0.0
+        if self.rate_loop is not None:
+            self.command = self.rate_loop.output
+
     def update(self, reference_rad: float, position_rad: float, rate_rad_s: float,
                dt_s: float, reference_rate_rad_s: float = 0.0, reference_accel_rad_s2: float = 0.0) -> float:
         y = self.feedback.update(position_rad)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Annotated, Union
+from typing import Annotated, Literal, Union
 
 import msgspec
 from msgspec import Meta
@@ -100,6 +100,34 @@ class Step(_Cmd, tag="step"):
     trace: bool = False  # include time, position, reference and command samples in the reply
 
 
+EXCITE_MAX_S = 120.0
+ExciteDuration = _num("length of the excitation [s]", ge=4.0, le=EXCITE_MAX_S)
+SweepRate = _num("the slow sine's rate amplitude [rad/s]; with the multisine's, per axis within its rate "
+                 "limit", gt=0, le=RATE_MAX_RAD_S)
+SweepHz = _num("the slow sine's frequency [Hz]", gt=0, le=5.0)
+MultisineRate = _num("the multisine's total rate amplitude [rad/s]", gt=0, le=RATE_MAX_RAD_S)
+ExciteCurrent = _num("the resonance search's current multisine, peak [A]; per axis at most half its "
+                     "driver's current limit", gt=0, le=100.0)
+
+
+class Excite(_Cmd, tag="excite"):
+    """Drive an enabled, holding axis (cascade) with an identification excitation under its rate
+    loop (``turretd identify``; :mod:`turretd.control.excitation`): ``identify``, a slow sine plus
+    a multisine of rate about a path from where the axis is to the side with more room, or
+    ``resonance``, a steady rate with a periodic current multisine at a quarter of the rate
+    loop's gains. Inside the position limits and an envelope about the plan; aborted (the axis
+    holding where it is) on any fault, a limit, leaving the envelope, stop, disable or
+    e-stop. The reply, after the excitation, carries its record (one sample per cycle)."""
+    axis: str
+    kind: Literal["identify", "resonance"] = "identify"
+    duration_s: ExciteDuration = 10.0
+    sweep_rate_rad_s: SweepRate = 0.5
+    sweep_hz: SweepHz = 0.25
+    multisine_rate_rad_s: MultisineRate = 0.15
+    current_a: ExciteCurrent = 1.2
+    seed: Annotated[int, Meta(ge=0, le=2 ** 31 - 1, description="the multisine's phases")] = 1
+
+
 class Gains(_Cmd, tag="gains"):
     axis: str
     controller: str | None = None
@@ -149,12 +177,13 @@ class Joint(_Cmd, tag="joint"):
 
 
 Command = Union[Status, Config, Enable, Disable, Move, Rate, Stop, Step, Gains, ClearFaults, Faults, Estop,
-                Point, Stabilise, Track, Joint]
+                Point, Stabilise, Track, Joint, Excite]
 VERBS = ("status", "config", "enable", "disable", "move", "rate", "stop", "step", "gains",
-         "clear_faults", "faults", "estop", "point", "stabilise", "track", "joint")
+         "clear_faults", "faults", "estop", "point", "stabilise", "track", "joint", "excite")
 MAX_PAYLOAD = 4096
 STEP_IDLE_S = 5.0        # a step test's reply: given up after this long without a cycle from the loop,
 STEP_LAG_MAX_S = 60.0    # or this long after the step's end with the telemetry process still behind
+                         # (the same for an excitation's reply)
 MAX_DEPTH = 8          # nesting of arrays and objects; a command needs 1
 WHOLE = "$"            # the field of a refusal that is about the whole request
 STRUCTS = {cls.__struct_config__.tag: cls for cls in Command.__args__}
@@ -234,7 +263,8 @@ def parse(verb: str, payload: bytes) -> Command:
     except Exception as err:  # nothing from the decoder may escape as anything else
         raise CommandError(f"request could not be decoded: {type(err).__name__}: {err}", WHOLE) from None
     for name in ("position_rad", "rate_rad_s", "accel_rad_s2", "amplitude_rad", "duration_s",
-                 "settling_band", "kp", "ki", "kd"):
+                 "settling_band", "kp", "ki", "kd", "sweep_rate_rad_s", "sweep_hz", "multisine_rate_rad_s",
+                 "current_a"):
         v = getattr(cmd, name, None)
         if isinstance(v, float) and not math.isfinite(v):
             raise CommandError(f"{name} must be finite", name)

@@ -22,7 +22,7 @@ from .clearing import fault_cause
 from .lifecycle import ENABLED, ESTOP, FAULT
 from .reporting import gains, status
 
-VALIDATED = frozenset(("move", "rate", "step", "gains"))
+VALIDATED = frozenset(("move", "rate", "step", "gains", "excite"))
 ANY_STATE_WHEN_ALL = frozenset(("disable", "stop", "clear_faults"))   # for every axis: each where it can
 
 
@@ -44,17 +44,31 @@ def _estop(d, cmd) -> dict:
     return {"ok": True, "state": ESTOP}
 
 
+def _exciting(d) -> str | None:
+    ax = next((a for a in d.axes if a.excite is not None), None)
+    return None if ax is None else f"{ax.name} runs an identification excitation: stop it first"
+
+
 def _point(d, cmd) -> dict:
+    busy = _exciting(d)
+    if busy:
+        return C.refuse(busy)
     why = d.sight.point(cmd.bearing_rad, cmd.elevation_rad, d.t_now, d.now)
     return C.refuse(why) if why else {"ok": True, "mode": d.sight.mode}
 
 
 def _stabilise(d, cmd) -> dict:
+    busy = _exciting(d)
+    if busy:
+        return C.refuse(busy)
     why = d.sight.stabilise(d.t_now, d.now)
     return C.refuse(why) if why else {"ok": True, "mode": d.sight.mode, **d.sight.status()}
 
 
 def _track(d, cmd) -> dict:
+    busy = _exciting(d)
+    if busy:
+        return C.refuse(busy)
     why = d.sight.track(d.t_now, d.now)
     return C.refuse(why) if why else {"ok": True, "mode": d.sight.mode}
 
@@ -66,7 +80,8 @@ def _joint(d, cmd) -> dict:
 
 TURRET_VERBS = {"status": _status, "config": _config, "faults": _faults, "estop": _estop,
                 "point": _point, "stabilise": _stabilise, "track": _track, "joint": _joint}
-SIGHT_DRIVEN = frozenset(("move", "rate", "step", "gains"))   # refused on an axis a LOS mode drives
+SIGHT_DRIVEN = frozenset(("move", "rate", "step", "gains", "excite"))   # refused on an axis a LOS mode drives
+EXCITE_BUSY = frozenset(("move", "rate", "step", "excite"))   # refused on an axis an excitation drives
 
 
 def _enable(d, cmd, targets) -> dict:
@@ -104,6 +119,9 @@ def _stop(d, cmd, targets) -> dict:
     if d.sight.mode != "joint" and any(a in (d.sight.az, d.sight.el) for a in targets):
         d.sight.leave("stop: the LOS mode left, the axes stop")
     for a in targets:
+        if a.excite is not None:   # aborted: the axis comes to rest and holds
+            d.excitations.end(a, d.t_now, "stop commanded")
+            continue
         if a.lifecycle.state == ENABLED:
             if a.stepping:   # stop where the axis is, not at the step's end
                 _rebase_to_axis(a)
@@ -169,7 +187,11 @@ def _gains(d, cmd, targets) -> dict:
     return {"ok": True, **gains(ax)}
 
 
-AXIS_VERBS = {"enable": _enable, "disable": _disable, "clear_faults": _clear_faults, "stop": _stop,
+def _excite(d, cmd, targets) -> dict:
+    return d.excitations.begin(targets[0], cmd, d.t_now)
+
+
+AXIS_VERBS = {"excite": _excite, "enable": _enable, "disable": _disable, "clear_faults": _clear_faults, "stop": _stop,
               "move": _move, "rate": _rate, "step": _step, "gains": _gains}
 
 
@@ -204,6 +226,8 @@ def handle(d, cmd) -> dict:
             return C.refuse(f"{ax.name}: {refusal}")
     if verb in SIGHT_DRIVEN and d.sight.mode != "joint" and targets[0] in (d.sight.az, d.sight.el):
         return C.refuse(f"{targets[0].name}: driven by the LOS mode {d.sight.mode}; send joint first")
+    if verb in EXCITE_BUSY and targets[0].excite is not None:
+        return C.refuse(f"{targets[0].name} runs an identification excitation: stop it first")
     if verb in VALIDATED:
         refusal = _validate(d, cmd, verb, targets[0])
         if refusal is not None:

@@ -7,8 +7,9 @@ starting  nothing: the driver's output is off, the     status only; the daemon w
           brake engaged; sensors not yet heard         sensor of the axis to report
 idle      sensors live and read every cycle; the       enable, gains, clear-faults (no-op),
           driver's output off, brake engaged           status, config
-enabled   the driver drives the motor; the position    move, rate (jog), stop, step, disable,
-          loop follows the reference generator         status (gains: refused, disable first)
+enabled   the driver drives the motor; the position    move, rate (jog), stop, step, excite,
+          loop follows the reference generator         disable, status (gains: refused, disable
+                                                       first)
 fault     driver output off, brake engaged; the fault  clear-faults (only once the cause is gone),
           is latched with code, reason and time        disable, status
 estop     as fault, for every axis at once: entered    clear-faults (the operator's explicit
@@ -53,7 +54,7 @@ POWERED = {
 ALLOWED = {
     STARTING: {"status", "config", "estop"},
     IDLE: {"status", "config", "enable", "disable", "gains", "clear_faults", "estop"},
-    ENABLED: {"status", "config", "disable", "move", "rate", "stop", "step", "clear_faults", "estop"},
+    ENABLED: {"status", "config", "disable", "move", "rate", "stop", "step", "excite", "clear_faults", "estop"},
     FAULT: {"status", "config", "disable", "clear_faults", "estop"},
     ESTOP: {"status", "config", "clear_faults", "estop"},
     STOPPING: {"status", "config", "estop", "disable"},

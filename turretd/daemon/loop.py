@@ -44,6 +44,7 @@ from .pacing import LockstepPacer, RealtimePacer
 from .polling import BusPoller
 from .profile import StepProfile
 from .reading import SensorReader
+from .exciting import Excitations
 from .record import state_values
 from .runtime import STAGES, AxisRuntime, NullPort, Trace, build_axis
 from .sightline import Sightline
@@ -106,7 +107,8 @@ class Daemon:
         if self.sight.loop is not None:
             self.tracker_link = TrackerLink()
             self.router.add(self.tracker_link.routes())
-        self.motion = MotionUpdate(self.latch, self.controlled_stops, self.profile, self.sight)
+        self.excitations = Excitations(self.period_s, self.event)   # the identification's `excite`
+        self.motion = MotionUpdate(self.latch, self.controlled_stops, self.profile, self.sight, self.excitations)
         self._next_hb = self._slow_dt = 0.0
         self.startup_error: str | None = None   # set when a stream was not armed in time
         self.profile_t0: float | None = None    # loop time the profile started at (once armed)

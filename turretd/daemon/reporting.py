@@ -11,14 +11,22 @@ from turretd.analysis.metrics import window_metrics
 from turretd.control.trajectory import HOLD, JOG
 
 from .lifecycle import ENABLED
+from .record import mode_of
 from .stats import percentiles_us
 
 
 def gains(ax) -> dict:
     c = ax.config.control
     law = ax.controller.law
-    return {"structure": ax.controller.structure, "controller": ax.choice.controller or c.controller,
-            "kp": law.kp, "ki": getattr(law, "ki", None), "kd": getattr(law, "kd", None)}
+    out = {"structure": ax.controller.structure, "controller": ax.choice.controller or c.controller,
+           "kp": law.kp, "ki": getattr(law, "ki", None), "kd": getattr(law, "kd", None)}
+    rl = ax.controller.rate_loop
+    if rl is not None:   # the rate loop running (`gains` may have changed it from the file's)
+        n = c.rate
+        out["rate_loop"] = {"bandwidth_hz": n.bandwidth_hz, "kp_a_per_rad_s": rl.kp, "ki_a_per_rad": rl.ki,
+                            "notch_hz": n.notch_hz, "notch_width_hz": n.notch_width_hz if n.notch_hz else None,
+                            "notch_depth_db": n.notch_depth_db if n.notch_hz else None}
+    return out
 
 
 def _links(ax) -> dict:
@@ -33,7 +41,7 @@ def axis_status(ax) -> dict:
     pos = ax.position if enc else None
     settled = (ax.lifecycle.state == ENABLED and gen.mode == HOLD and pos is not None
                and ax.settle.settled)   # inside the band for the dwell (turretd.control.settle)
-    return {"state": ax.lifecycle.state, "mode": "step" if ax.stepping else gen.mode,
+    return {"state": ax.lifecycle.state, "mode": mode_of(ax),
             "position_rad": pos, "rate_rad_s": ax.gyro.guard.last if gyro else None,
             "reference_rad": gen.position, "target_rad": gen.target if gen.mode != JOG else None,
             "settled": settled, "fault": ax.lifecycle.fault.as_dict() if ax.lifecycle.fault else None,

@@ -56,6 +56,7 @@ class AxisRuntime:
     arming: tuple                 # StreamArming of encoder, gyro, feedback (start-up)
     lifecycle: Lifecycle = field(default_factory=Lifecycle)
     stepping: bool = False
+    excite: object | None = None  # the identification excitation running (turretd.daemon.exciting.ExciteRun)
     armed: bool = False           # its streams are judged (turretd.daemon.arming)
     position: float = 0.0         # the encoder's reading, unwrapped on a continuous axis
     enc_pred: float = 0.0         # the gyro's angle since the last accepted encoder reading [rad]

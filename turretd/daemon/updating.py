@@ -1,7 +1,8 @@
 """The update stage of the loop, per axis: what the axis is commanded to do this cycle.
 
 A stopping axis follows its controlled stop's ramp (:mod:`turretd.daemon.stops`); an
-enabled one driven by a line-of-sight mode takes the LOS loop's current
+enabled one under an identification excitation takes its current (:mod:`turretd.daemon.exciting`),
+the motion guard watching limits and overspeed; one driven by a line-of-sight mode takes the LOS loop's current
 (:mod:`turretd.daemon.sightline`), its motion guard still watching limits and overspeed; an
 enabled one otherwise its reference generator (moves, jogs, stops under rate and acceleration
 limits; a profile's move is a step of the reference), checked by the motion guard
@@ -21,8 +22,26 @@ from .stops import ControlledStops
 
 
 class MotionUpdate:
-    def __init__(self, latch, stops: ControlledStops, profile, sight=None):
-        self.latch, self.stops, self.profile, self.sight = latch, stops, profile, sight
+    def __init__(self, latch, stops: ControlledStops, profile, sight=None, excite=None):
+        self.latch, self.stops, self.profile, self.sight, self.excite = latch, stops, profile, sight, excite
+
+    def _excite(self, ax: AxisRuntime, t: float, dt: float) -> bool:
+        """An identification excitation drives the axis's rate loop (:mod:`turretd.daemon.exciting`);
+        the motion guard watches limits and overspeed (no joint reference to follow)."""
+        pos, rate = ax.pos, ax.rate
+        tripped = ax.guard.motion(pos, pos, rate)
+        if tripped is not None:
+            self.excite.end(ax, t, f"{tripped[0]}: {tripped[1]}")
+            self.latch(ax, *tripped)
+            if ax.lifecycle.state == STOPPING:
+                ax.u = self.stops.ramp(ax, rate, dt, t)
+            return False
+        u, why = self.excite.update(ax, dt, t)
+        if u is None:
+            self.excite.end(ax, t, why)
+            return self._axis(ax, t, dt, None)   # this cycle already under the position law
+        ax.u = u
+        return False
 
     def axis(self, ax: AxisRuntime, t: float, dt: float, profile_t: float | None) -> None:
         """One axis: leaves (``ax.ref``, ``ax.u``) and whether it has settled (``ax.settle``:
@@ -36,6 +55,8 @@ class MotionUpdate:
         pos, rate = ax.pos, ax.rate
         ax.ref, ax.u = pos, 0.0
         state = ax.lifecycle.state
+        if ax.excite is not None and state != ENABLED:   # a fault, a disable, an e-stop: its gains back first
+            self.excite.end(ax, t, f"the axis is {state}")
         if state == STOPPING:
             u = self.stops.ramp(ax, rate, dt, t)
             if not math.isfinite(u):
@@ -45,6 +66,8 @@ class MotionUpdate:
             return False
         if state != ENABLED:
             return False
+        if ax.excite is not None:
+            return self._excite(ax, t, dt)
         los_u = self.sight.drives(ax) if self.sight is not None else None
         if los_u is not None:
             tripped = ax.guard.motion(pos, pos, rate)   # limits and overspeed; no joint reference

@@ -299,7 +299,30 @@ def _gains(cmd, axis: AxisConfig, lim, rate_limit: float, gen, structure, name: 
     return None
 
 
-BY_VERB = {"move": _move, "rate": _rate, "step": _step, "gains": _gains}
+EXCITE_RATE_FRACTION = 0.8    # the excitation's rate amplitudes together: at most this of the rate limit
+EXCITE_CURRENT_FRACTION = 0.5  # the resonance search's current: at most this of the driver's limit
+
+
+def _excite(cmd, axis: AxisConfig, lim, rate_limit: float, gen, structure, name: str, period_s, choice):
+    if (structure or axis.control.structure) != "cascade":
+        return C.refuse(f"{name} runs the {structure or axis.control.structure!r} structure: an excitation "
+                        f"runs under the cascade's rate loop", "axis")
+    if cmd.kind == "identify":
+        top = EXCITE_RATE_FRACTION * rate_limit
+        total = cmd.sweep_rate_rad_s + cmd.multisine_rate_rad_s
+        if total > top:
+            return C.refuse(f"sweep {cmd.sweep_rate_rad_s:g} + multisine {cmd.multisine_rate_rad_s:g} rad/s = "
+                            f"{total:g} rad/s; at most {top:.4g} rad/s ({EXCITE_RATE_FRACTION:g} of {name}'s rate "
+                            f"limit {rate_limit:g})", "sweep_rate_rad_s")
+    else:
+        top = EXCITE_CURRENT_FRACTION * axis.driver.current_limit_a
+        if cmd.current_a > top:
+            return C.refuse(f"current {cmd.current_a:g} A beyond {top:.4g} A ({EXCITE_CURRENT_FRACTION:g} of "
+                            f"{name}'s driver limit {axis.driver.current_limit_a:g} A)", "current_a")
+    return None
+
+
+BY_VERB = {"move": _move, "rate": _rate, "step": _step, "gains": _gains, "excite": _excite}
 
 
 def check(cmd, axis: AxisConfig, rate_limit: float, gen, structure: str | None = None,
