@@ -2,6 +2,7 @@
 
 import multiprocessing as mp
 import shutil
+import time
 
 
 from turretd.telemetry.records import AxisState, json_schema, state_struct
@@ -29,6 +30,47 @@ def test_ring_crosses_processes_in_order():
             pass
     assert q.get(timeout=30) == [float(k) for k in range(100)]
     p.join(10)
+    ring.close()
+
+
+def _counting_reader(name, capacity, n, q):
+    """Drains ``n`` records numbered 0, 1, …: how many came out of order, and how many of
+    those were records read again (a stale slot)."""
+    r = Ring(state_struct(1), capacity, name=name, create=False)
+    expect = bad = stale = 0
+    deadline = time.monotonic() + 60
+    while expect < n and time.monotonic() < deadline:
+        recs = r.drain(256)
+        for rec in recs:
+            k = int(rec[0])
+            if k != expect:
+                bad += 1
+                stale += k < expect
+            expect = max(expect, k + 1)
+        if not recs:
+            time.sleep(0.0005)
+    q.put((expect, bad, stale))
+    r.close()
+
+
+def test_a_ring_that_is_never_full_loses_nothing_and_reads_nothing_twice():
+    """The indices cross processes whole: with ``struct``'s byte-by-byte packing the reader
+    saw half-written write indices and read stale slots again (millions in this test), and
+    the writer saw half-written read indices and counted drops of a ring 5 % full."""
+    n, capacity = 200_000, 8192
+    ring = Ring(state_struct(1), capacity)
+    ctx = mp.get_context("spawn")
+    q = ctx.Queue()
+    p = ctx.Process(target=_counting_reader, args=(ring.name, capacity, n, q))
+    p.start()
+    for k in range(n):
+        while ring.waiting > capacity // 2:   # never full: any drop is a torn index
+            time.sleep(0.0001)
+        ring.push(float(k), *([0.0] * 16))
+    reached, out_of_order, stale = q.get(timeout=90)
+    p.join(10)
+    assert ring.dropped == 0
+    assert (reached, out_of_order, stale) == (n, 0, 0)
     ring.close()
 
 

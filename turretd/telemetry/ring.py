@@ -1,9 +1,16 @@
 """A single-producer single-consumer ring of fixed-size records in shared memory.
 
-Header: write index, read index, dropped count (three little-endian u64). The producer
-writes the record, then advances the write index; the consumer reads up to it, then
-advances the read index. A full ring drops the new record and counts it: the producer
+Header: write index, read index, dropped count (three u64 in the machine's order). The
+producer writes the record, then advances the write index; the consumer reads up to it,
+then advances the read index. A full ring drops the new record and counts it: the producer
 never waits. One writer thread and one reader thread per ring.
+
+The indices are read and written as whole aligned 8-byte words (a ``memoryview`` cast to
+``Q``: one load or store each), never through ``struct`` with an explicit byte order, which
+packs and unpacks byte by byte: the other process then saw half-written indices (a stress
+test of 300 000 records through a ring never full: 66 drops counted and millions of stale
+records read again, ``tests/test_telemetry.py``). The record is written before the write
+index: x86-64 keeps stores in order; a weakly ordered machine (ARM) would need a fence here.
 """
 
 from __future__ import annotations
@@ -11,7 +18,6 @@ from __future__ import annotations
 import struct
 from multiprocessing import shared_memory
 
-_HEADER = struct.Struct("<QQQ")
 HEADER_BYTES = 64
 
 
@@ -25,51 +31,54 @@ class Ring:
         # An attaching process (the telemetry process, spawned) shares its creator's resource
         # tracker, where the segment is already registered: it must not unregister it.
         self.buf = self.shm.buf
+        self.idx = self.buf[:24].cast("Q")   # write, read, dropped: whole-word loads and stores
         self.owner = create
         if create:
-            _HEADER.pack_into(self.buf, 0, 0, 0, 0)
+            self.idx[0] = self.idx[1] = self.idx[2] = 0
 
     @property
     def name(self) -> str:
         return self.shm.name
 
     def push(self, *values) -> bool:
-        buf = self.buf
-        w, r, dropped = _HEADER.unpack_from(buf, 0)
-        if w - r >= self.capacity:
-            struct.pack_into("<Q", buf, 16, dropped + 1)
+        idx = self.idx
+        w = idx[0]
+        if w - idx[1] >= self.capacity:
+            idx[2] += 1   # the producer alone writes it
             return False
-        self.record.pack_into(buf, HEADER_BYTES + (w % self.capacity) * self.size, *values)
-        struct.pack_into("<Q", buf, 0, w + 1)  # publish after the record is written
+        self.record.pack_into(self.buf, HEADER_BYTES + (w % self.capacity) * self.size, *values)
+        idx[0] = w + 1  # publish after the record is written
         return True
 
     def drain(self, limit: int = 1 << 30) -> list[tuple]:
-        buf = self.buf
-        w, r, _ = _HEADER.unpack_from(buf, 0)
+        idx = self.idx
+        w, r = idx[0], idx[1]
         n = min(w - r, limit)
         out = []
-        unpack = self.record.unpack_from
+        buf, unpack, size, cap = self.buf, self.record.unpack_from, self.size, self.capacity
         for k in range(r, r + n):
-            out.append(unpack(buf, HEADER_BYTES + (k % self.capacity) * self.size))
+            out.append(unpack(buf, HEADER_BYTES + (k % cap) * size))
         if n:
-            struct.pack_into("<Q", buf, 8, r + n)
+            idx[1] = r + n
         return out
 
     @property
     def dropped(self) -> int:
-        return _HEADER.unpack_from(self.buf, 0)[2]
+        return self.idx[2]
 
     @property
     def waiting(self) -> int:
         """Records written and not yet drained."""
-        w, r, _ = _HEADER.unpack_from(self.buf, 0)
-        return w - r
+        return self.idx[0] - self.idx[1]
 
     @property
     def written(self) -> int:
-        return _HEADER.unpack_from(self.buf, 0)[0]
+        return self.idx[0]
 
     def close(self) -> None:
+        if self.idx is not None:
+            self.idx.release()   # the segment cannot close while a view of it is exported
+            self.idx = None
         self.buf = None
         self.shm.close()
         if self.owner:
