@@ -57,7 +57,9 @@ def test_the_cli_prints_json_writes_the_model_and_the_plot(tmp_path, geared):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--axis", "az"], "identify runs --offline only"),
+    (["--axis", "az", "--endpoint", "tcp/127.0.0.1:9"], "cannot reach a daemon"),
+    (["--axis", "az", "--set", "period_s=0.002"], "the live daemon runs its own configuration"),
+    (["--offline", "--axis", "az", "--endpoint", "tcp/127.0.0.1:9"], "are for the live daemon"),
     (["--offline", "--axis", "roll"], "has no axis 'roll'"),
     (["--offline", "--axis", "el", "--sweep-rate", "5"], "el: the sweep's path does not fit in the travel"),
     (["--offline", "--axis", "az", "--duration", "1s"], "at least 4 s of motion"),

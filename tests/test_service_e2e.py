@@ -184,3 +184,44 @@ def test_sigkill_during_recording_then_recover_and_the_driver_watchdog_cuts_the_
     assert last_t > 2.0   # the loop's own record of the move survived, not just the start-up
     sim_line = stop_process(bench["sim"])
     assert "watchdog trips [1, 0]" in sim_line  # az was driven when the host died; el was not
+
+
+def test_identify_and_tune_through_the_daemon(bench):
+    """``turretd identify`` and ``tune --apply`` against the live daemon over Zenoh: the
+    excitations run in its loop, their records come back whole through the telemetry
+    process, the fit and the design run in the CLI, the design reaches the daemon. The figures
+    are bounded loosely (real time on a shared machine: the accurate check is the co-simulated
+    one, tests/test_excite.py); what is pinned is that it works end to end and leaves the axis
+    where it was."""
+    daemon = bench["start"]()
+    ep = bench["ep"]
+    try:
+        assert bench["wait_for"]("READY=1"), daemon.stderr.read() if daemon.poll() is not None else "no READY"
+        assert cli("enable", "--axis", "el", "--endpoint", ep).returncode == 0
+        assert cli("enable", "--axis", "az", "--endpoint", ep).returncode == 0
+        r = cli("identify", "--axis", "el", "--duration", "4s", "--resonance-search", "0s", "--json",
+                "--endpoint", ep, timeout=240)
+        assert r.returncode == 0, r.stdout + r.stderr
+        d = json.loads(r.stdout)
+        assert d["mode"] == "live" and d["resonance"] is None
+        assert abs(d["relative_error"]["inertia_kg_m2"]) < 0.25, d["relative_error"]
+        st = json.loads(cli("status", "--endpoint", ep, "--json").stdout)["axes"]["el"]
+        assert st["state"] == "enabled" and abs(st["position_rad"]) < 1e-3   # moved back to where it was
+        # a refusal names what is wrong
+        bad = cli("identify", "--axis", "el", "--sweep-rate", "3", "--endpoint", ep)
+        assert bad.returncode == 1 and "rate limit" in bad.stderr, bad.stderr
+        t = cli("tune", "--axis", "az", "--apply", "--json", "--endpoint", ep, timeout=300)
+        assert t.returncode == 0, t.stdout + t.stderr
+        out = json.loads(t.stdout)
+        assert out["applied"] and out["daemon_gains"]["kp"] == pytest.approx(out["kp"])
+        assert out["daemon_gains"]["rate_loop"]["bandwidth_hz"] == pytest.approx(out["rate_bandwidth_hz"])
+        assert out["measured_step"]["settling_time_s"] is not None
+        st = json.loads(cli("status", "--endpoint", ep, "--json").stdout)["axes"]["az"]
+        assert st["state"] == "enabled" and st["kp"] == pytest.approx(out["kp"]) and abs(st["position_rad"]) < 1e-3
+        assert json.loads(cli("faults", "--json", "--endpoint", ep).stdout)["faults"] == []
+    finally:
+        daemon.send_signal(signal.SIGTERM)
+        try:
+            daemon.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(daemon.pid, signal.SIGKILL)

@@ -93,8 +93,10 @@ def test_the_cli_prints_the_design_beside_the_configured_gains_and_writes_them(t
         parse_set(f"axes.el.control.cascade.kp={control['cascade']['kp']}"),
         parse_set(f"axes.el.control.cascade.ki={control['cascade']['ki']}")])
     assert applied.axes["el"].control.cascade.kp == pytest.approx(d["kp"], rel=1e-3)
-    res = CliRunner().invoke(cli, ["tune", "--axis", "az"])
-    assert res.exit_code == 2 and "tune runs --offline only" in res.output
+    res = CliRunner().invoke(cli, ["tune", "--axis", "az", "--endpoint", "tcp/127.0.0.1:9"])
+    assert res.exit_code == 2 and "cannot reach a daemon" in res.output   # live: through the daemon
+    res = CliRunner().invoke(cli, ["tune", "--offline", "--axis", "az", "--apply"])
+    assert res.exit_code == 2 and "are for the live daemon" in res.output
     res = CliRunner().invoke(cli, ["tune", "--offline", "--turret", "paper-bare", "--axis", "az"])
     assert res.exit_code == 1 and "runs the 'paper' structure" in res.output
     res = CliRunner().invoke(cli, ["tune", "--offline", "--axis", "az", "--write", str(tmp_path / "no" / "az.toml")])

@@ -226,14 +226,24 @@ def fit_identify(cfg: TurretConfig, spec: IdentifySpec, plan, rec: ExcitationRec
     w_s = smooth(w_rec)
     sel = slice(skip, n - win)
     moving = np.abs(w_s[sel]) > MOVING_RAD_S
-    A = np.column_stack([alpha[sel], w_s[sel], smooth(np.sign(w_s))[sel], smooth(np.cos(th_rec))[sel]])[moving]
+    # The last column takes up a timing offset τ between the current and the rate samples
+    # (N·Kt·i(t + τ) ≈ N·Kt·(i + τ·di/dt)): through the daemon in real time the sensors are
+    # sampled by another process on another clock, and an offset of a fraction of a period,
+    # times J·ω² over the multisine's band, biased the viscous estimate (az: 0.07 for 0.50).
+    di = smooth(np.gradient(i_rec, period))
+    A = np.column_stack([alpha[sel], w_s[sel], smooth(np.sign(w_s))[sel], smooth(np.cos(th_rec))[sel],
+                         -n_kt * di[sel]])[moving]
     y = (n_kt * smooth(i_rec)[sel])[moving]
-    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    # friction is no source of energy: viscous and Coulomb terms bounded at 0 (real time over
+    # the bus, noise and the sampling's jitter drove an unbounded viscous estimate below 0,
+    # and no design exists for a plant that gains energy)
+    from scipy.optimize import lsq_linear
+    coef = lsq_linear(A, y, bounds=([1e-9, 0.0, 0.0, -np.inf, -2 * period], [np.inf] * 4 + [2 * period])).x
     dof = max(1, len(y) - A.shape[1])
     s2 = float(np.sum((y - A @ coef) ** 2)) / dof
     cov = s2 * np.linalg.inv(A.T @ A)
     se = np.sqrt(np.diag(cov))
-    J, b, c, tu = (float(v) for v in coef)
+    J, b, c, tu, _tau = (float(v) for v in coef)
     # -- frequency domain: current to rate, with the rate reference as the instrument (in a
     # closed loop the gyro's noise drives the current too: P_iω/P_ii would be biased by it)
     fs = 1.0 / period
@@ -264,7 +274,7 @@ def model_toml(result: IdentifyResult, cfg: TurretConfig) -> str:
     model = MotorModel.from_config(a.motor, a.mechanics)
     n = model.gear_ratio
     load = result.inertia_kg_m2 - a.motor.inertia_kg_m2 * n * n
-    return (f"# identified by turretd identify --offline, {result.spec.duration_s:g} s of motion\n"
+    return (f"# identified by turretd identify, {result.spec.duration_s:g} s of motion\n"
             f"[axes.{result.axis}.mechanics]\n"
             f"load_inertia_kg_m2 = {load:.6g}            # ± {result.stderr['inertia_kg_m2']:.2g} (total "
             f"{result.inertia_kg_m2:.6g} at the load)\n"
@@ -321,6 +331,9 @@ class ResonanceResult:
 
 
 RESONANCE_SNR = 4.0           # a line whose mean response is below this many standard errors is left out
+RESONANCE_ZETA_MAX = 0.3      # a fitted peak damped more than this is no structural mode (a harmonic drive's
+                              # are 0.01-0.1); on a rigid axis through the daemon one stray line made a "peak"
+                              # of 4.3x fitted at 253 Hz with a damping ratio of 0.85
 
 
 def run_resonance(cfg: TurretConfig, axis: str, duration_s: float = 6.0, current_a: float = 1.2,
@@ -340,8 +353,9 @@ def fit_resonance(cfg: TurretConfig, axis: str, plan, rec: ExcitationRecord) -> 
     :data:`RESONANCE_SNR` standard errors are left out. The response is taken against the
     configured rigid body ``N·Kt/(J·s + b)`` and the gyro's configured filter (what the
     daemon knows); a peak of the ratio above :data:`RESONANCE_RATIO` is a resonance, whose
-    frequency and damping are fitted there. ``coherence`` holds each line's signal-to-noise
-    ratio over one plus it (1 for a noiseless line)."""
+    frequency and damping are fitted there, and kept if it is damped like a structural mode
+    (:data:`RESONANCE_ZETA_MAX`). ``coherence`` holds each line's signal-to-noise ratio over
+    one plus it (1 for a noiseless line)."""
     from scipy import optimize
 
     a = cfg.axes[axis]
@@ -370,8 +384,14 @@ def fit_resonance(cfg: TurretConfig, axis: str, plan, rec: ExcitationRecord) -> 
     mag = np.where(good, np.abs(ratio), 0.0)
     k_peak = int(np.argmax(mag))
     peak = float(mag[k_peak])
+    # A peak counts where its lower confidence bound (99 %, Student's t over the periods: their
+    # spread is itself an estimate from a few) is above the threshold: through the daemon one
+    # line of the rigid az at 4 standard errors read 4.3x the rigid body.
+    from scipy import stats
+    t99 = float(stats.t.ppf(0.99, max(1, periods - 1)))
+    lower = np.where(good, np.abs(ratio) * np.maximum(0.0, 1.0 - t99 / np.maximum(snr, 1e-300)), 0.0)
     res_hz = zeta = se_hz = None
-    if peak > RESONANCE_RATIO:
+    if float(lower[k_peak]) > RESONANCE_RATIO:
         near = good & (f > 0.6 * f[k_peak]) & (f < 1.6 * f[k_peak])
         sn, rn, wn = s[near], ratio[near], snr[near]
 
@@ -392,6 +412,8 @@ def fit_resonance(cfg: TurretConfig, axis: str, plan, rec: ExcitationRecord) -> 
             se_hz = float(np.sqrt(np.linalg.inv(sol.jac.T @ sol.jac)[0, 0] * s2))
         except np.linalg.LinAlgError:
             se_hz = None
+        if zeta > RESONANCE_ZETA_MAX:   # not a mode: a stray line's peak
+            res_hz = zeta = se_hz = None
     quality = snr / (1 + snr)
     return ResonanceResult(res_hz, zeta, se_hz, peak, float(np.min(quality[good])) if good.any() else 0.0,
                            f, ratio, quality, band)

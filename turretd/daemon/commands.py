@@ -128,12 +128,27 @@ class Excite(_Cmd, tag="excite"):
     seed: Annotated[int, Meta(ge=0, le=2 ** 31 - 1, description="the multisine's phases")] = 1
 
 
+RateBandwidth = _num("the cascade's rate loop redesigned for this bandwidth [Hz] (its PI from the configured "
+                     "inertia, as control.rate.bandwidth_hz); per axis at most a tenth of the loop rate",
+                     gt=0, le=1000.0)
+NotchHz = _num("a notch on the rate loop's current command at this frequency [Hz]; per axis below 0.45 "
+               "of the loop rate", gt=0, le=10000.0)
+NotchWidth = _num("the notch's width [Hz] (default half its frequency)", gt=0, le=10000.0)
+NotchDepth = _num("the notch's depth [dB]", gt=0, le=60.0)
+
+
 class Gains(_Cmd, tag="gains"):
+    """The position law's gains (and law), and on the cascade the rate loop's design (its
+    bandwidth, a notch): what ``turretd tune --apply`` sends. Only while the axis is idle."""
     axis: str
     controller: str | None = None
     kp: Kp | None = None
     ki: Ki | None = None
     kd: Kd | None = None
+    rate_bandwidth_hz: RateBandwidth | None = None
+    notch_hz: NotchHz | None = None
+    notch_width_hz: NotchWidth | None = None
+    notch_depth_db: NotchDepth | None = None
 
 
 class ClearFaults(_Cmd, tag="clear_faults"):
@@ -264,7 +279,7 @@ def parse(verb: str, payload: bytes) -> Command:
         raise CommandError(f"request could not be decoded: {type(err).__name__}: {err}", WHOLE) from None
     for name in ("position_rad", "rate_rad_s", "accel_rad_s2", "amplitude_rad", "duration_s",
                  "settling_band", "kp", "ki", "kd", "sweep_rate_rad_s", "sweep_hz", "multisine_rate_rad_s",
-                 "current_a"):
+                 "current_a", "rate_bandwidth_hz", "notch_hz", "notch_width_hz", "notch_depth_db"):
         v = getattr(cmd, name, None)
         if isinstance(v, float) and not math.isfinite(v):
             raise CommandError(f"{name} must be finite", name)

@@ -158,12 +158,32 @@ def _step(d, cmd, targets) -> dict:
             "duration_s": cmd.duration_s, "settling_band": cmd.settling_band}
 
 
+def _rate_design(axis_cfg, cmd):
+    """The axis's configuration with the rate loop of ``cmd`` (its bandwidth: the PI designed
+    from the configured inertia, as a turret file's ``bandwidth_hz`` without gains; its notch)."""
+    r = axis_cfg.control.rate
+    changes = {}
+    if cmd.rate_bandwidth_hz is not None:
+        changes.update(bandwidth_hz=cmd.rate_bandwidth_hz, kp_a_per_rad_s=None, ki_a_per_rad=None)
+    if cmd.notch_hz is not None:
+        changes.update(notch_hz=cmd.notch_hz, notch_width_hz=cmd.notch_width_hz)
+    if cmd.notch_depth_db is not None:
+        changes["notch_depth_db"] = cmd.notch_depth_db
+    if cmd.notch_width_hz is not None:
+        changes["notch_width_hz"] = cmd.notch_width_hz
+    if not changes:
+        return axis_cfg
+    control = msgspec.structs.replace(axis_cfg.control, rate=msgspec.structs.replace(r, **changes))
+    return msgspec.structs.replace(axis_cfg, control=control)
+
+
 def _gains(d, cmd, targets) -> dict:
     ax = targets[0]
     new = replace(ax.choice, **{k: v for k, v in (("controller", cmd.controller), ("kp", cmd.kp),
                                                ("ki", cmd.ki), ("kd", cmd.kd)) if v is not None})
+    axis_cfg = _rate_design(ax.config, cmd)
     try:
-        ctl = build_axis_controller(ax.config, d.period_s, new)
+        ctl = build_axis_controller(axis_cfg, d.period_s, new)
     except (ValueError, TypeError) as err:
         return C.refuse(str(err))
     if ctl.command_kind != ax.controller.command_kind:
@@ -174,16 +194,20 @@ def _gains(d, cmd, targets) -> dict:
         # RatePI object (at the configured gains, state cleared), so the LOS loop and the stop
         # ramp, which hold it, drive the one the joint modes do.
         old_rl.kp, old_rl.ki = ctl.rate_loop.kp, ctl.rate_loop.ki
+        old_rl.output_filter = ctl.rate_loop.output_filter   # the notch, as designed now
         old_rl.reset()
         ctl.rate_loop = old_rl
         if ctl.adaptation is not None:
             ctl.adaptation.rate_loop = old_rl
-    ax.controller, ax.choice = ctl, new
+    ax.controller, ax.choice, ax.config = ctl, new, axis_cfg   # the rate loop's design is the axis's now
     # the drive's acceleration limit reads the inertia estimate of the controller in charge
     from ..control.build import drive_accel_limit
     ax.generator.drive_accel = drive_accel_limit(ax.config, inertia_source=ctl.adaptation)
+    rate = axis_cfg.control.rate
     d.event("gains", ax.name, None, f"controller {new.controller or ax.config.control.controller}, "
-                                    f"kp {new.kp}, ki {new.ki}, kd {new.kd}")
+                                    f"kp {new.kp}, ki {new.ki}, kd {new.kd}" + (
+                                        f"; rate loop {rate.bandwidth_hz:g} Hz, notch {rate.notch_hz}"
+                                        if axis_cfg.control.structure == "cascade" else ""))
     return {"ok": True, **gains(ax)}
 
 

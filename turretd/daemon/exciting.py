@@ -58,8 +58,10 @@ class Excitations:
         if ax.excite is not None:
             return C.refuse(f"{ax.name}: an excitation is running; stop it first")
         if ax.stepping or ax.generator.mode != "hold":
-            return C.refuse(f"{ax.name} is {'stepping' if ax.stepping else ax.generator.mode + 'ing'}: an "
-                            f"excitation starts from an axis holding still (stop, or wait for the move)")
+            doing = "stepping" if ax.stepping else {"move": "moving", "jog": "jogging"}.get(ax.generator.mode,
+                                                                                           ax.generator.mode)
+            return C.refuse(f"{ax.name} is {doing}: an excitation starts from an axis holding still (stop, or "
+                            f"wait for it to settle)")
         try:
             plan = plan_for(ax, cmd, self.period_s)
         except ValueError as err:

@@ -149,10 +149,12 @@ def move_target(cmd, lim: LimitsConfig, gen) -> float:
     return cmd.position_rad
 
 
-def kp_max(axis: AxisConfig, structure: str | None = None) -> float:
-    """The largest kP the axis takes (see the module's docstring)."""
+def kp_max(axis: AxisConfig, structure: str | None = None, rate_bandwidth_hz: float | None = None) -> float:
+    """The largest kP the axis takes (see the module's docstring); ``rate_bandwidth_hz``: with
+    the rate loop redesigned for this bandwidth (default: the configured one)."""
     if (structure or axis.control.structure) == "cascade":
-        return min(C.KP_MAX, KP_CASCADE_FRACTION * TWO_PI * axis.control.rate.bandwidth_hz)
+        bw = axis.control.rate.bandwidth_hz if rate_bandwidth_hz is None else rate_bandwidth_hz
+        return min(C.KP_MAX, KP_CASCADE_FRACTION * TWO_PI * bw)
     return min(C.KP_MAX, KP_PAPER_MAX)
 
 
@@ -277,10 +279,26 @@ def _gains(cmd, axis: AxisConfig, lim, rate_limit: float, gen, structure, name: 
                             "is for offline studies only (turretd step --offline)", "controller")
         return C.refuse(f"controller must be one of {LIVE_CONTROLLERS}, got {cmd.controller!r}", "controller")
     cascade = (structure or axis.control.structure) == "cascade"
+    rate_fields = [f for f in ("rate_bandwidth_hz", "notch_hz", "notch_width_hz", "notch_depth_db")
+                   if getattr(cmd, f) is not None]
+    if rate_fields and not cascade:
+        return C.refuse(f"{name} runs the {structure or axis.control.structure!r} structure: it has no rate loop "
+                        f"to redesign", rate_fields[0])
+    bw = cmd.rate_bandwidth_hz
+    if bw is not None and period_s and bw > RATE_BANDWIDTH_FRACTION / period_s:
+        return C.refuse(f"rate loop bandwidth {bw:g} Hz above {RATE_BANDWIDTH_FRACTION / period_s:g} Hz "
+                        f"({RATE_BANDWIDTH_FRACTION:g} of the loop rate)", "rate_bandwidth_hz")
+    if cmd.notch_hz is not None and period_s and cmd.notch_hz >= NOTCH_FRACTION / period_s:
+        return C.refuse(f"notch at {cmd.notch_hz:g} Hz: below {NOTCH_FRACTION / period_s:g} Hz "
+                        f"({NOTCH_FRACTION:g} of the loop rate) only", "notch_hz")
+    if (cmd.notch_width_hz is not None or cmd.notch_depth_db is not None) and cmd.notch_hz is None \
+            and axis.control.rate.notch_hz is None:
+        return C.refuse("a notch's width or depth needs its frequency (notch_hz)",
+                        "notch_width_hz" if cmd.notch_width_hz is not None else "notch_depth_db")
     if cmd.kp is not None:
-        top = kp_max(axis, structure)
+        top = kp_max(axis, structure, bw)
         if not 0 < cmd.kp <= top:
-            why = ("half the rate loop's bandwidth 2π·" f"{axis.control.rate.bandwidth_hz:g} Hz"
+            why = ("half the rate loop's bandwidth 2π·" f"{bw or axis.control.rate.bandwidth_hz:g} Hz"
                    if (structure or axis.control.structure) == "cascade" else "the paper structure's bound")
             return C.refuse(f"kp {cmd.kp:g} outside (0, {top:.6g}] ({why})", "kp")
     if cmd.ki is not None and not 0 <= cmd.ki <= KI_MAX:
@@ -289,6 +307,9 @@ def _gains(cmd, axis: AxisConfig, lim, rate_limit: float, gen, structure, name: 
         base = axis.control.cascade
         kp = cmd.kp if cmd.kp is not None else getattr(choice, "kp", None) or base.kp
         ki = cmd.ki if cmd.ki is not None else (base.ki if getattr(choice, "ki", None) is None else choice.ki)
+        if bw is not None and kp > kp_max(axis, structure, bw):
+            return C.refuse(f"kp {kp:g} above {kp_max(axis, structure, bw):.6g}, half the new rate loop's "
+                            f"bandwidth 2π·{bw:g} Hz: give a kp too", "kp" if cmd.kp is not None else "rate_bandwidth_hz")
         top = ki_max(axis, kp, period_s, structure)
         if ki > top:
             return C.refuse(f"ki {ki:g} with kp {kp:g} above {top:.6g} = kP·T/2 (T {period_s:g} s): the PI zero "
@@ -299,6 +320,8 @@ def _gains(cmd, axis: AxisConfig, lim, rate_limit: float, gen, structure, name: 
     return None
 
 
+RATE_BANDWIDTH_FRACTION = 0.1  # a commanded rate loop bandwidth: at most this of the loop rate
+NOTCH_FRACTION = 0.45          # a commanded notch: below this of the loop rate (the Nyquist frequency's 0.9)
 EXCITE_RATE_FRACTION = 0.8    # the excitation's rate amplitudes together: at most this of the rate limit
 EXCITE_CURRENT_FRACTION = 0.5  # the resonance search's current: at most this of the driver's limit
 

@@ -154,6 +154,44 @@ class _StepCollector:
         self.y.append(position)
         self.u.append(command)
 
+    def feed_state(self, st) -> None:
+        self.feed(st.t_s, st.position_rad, st.command)
+
+    def on_event(self, ev) -> None:
+        pass
+
+
+class _ExciteCollector:
+    """The record of an excitation (``excite``): every cycle of the axis in mode ``excite``
+    after the command's cycle, until the axis leaves the mode (so that the reply comes once
+    the loop is out of it): with the plan's cycles in, done; with fewer, aborted (the reason
+    comes as the loop's ``excite_aborted`` event)."""
+
+    FIELDS = ("t_s", "position_rad", "rate_rad_s", "command", "current_a")
+
+    def __init__(self, axis: str, start: float, cycles: int):
+        self.axis, self.start, self.cycles = axis, start, cycles
+        self.trace = {k: [] for k in self.FIELDS}
+        self.done = threading.Event()
+        self.aborted: str | None = None     # the state the axis was left in
+        self.reason: str | None = None      # the loop's reason, from its event
+        self.metrics = True                 # (the step's wait reads it: nothing to compute here)
+
+    def feed_state(self, st) -> None:
+        if st.t_s <= self.start or self.done.is_set():
+            return
+        if st.mode != "excite":   # the run is over: done once every cycle is in, else aborted
+            if len(self.trace["t_s"]) < self.cycles:
+                self.aborted = st.state
+            self.done.set()
+            return
+        for k, v in self.trace.items():
+            v.append(getattr(st, k))
+
+    def on_event(self, ev) -> None:
+        if ev.kind == "excite" and ev.axis == self.axis and ev.code == "excite_aborted":
+            self.reason = ev.message
+
 
 class TelemetryService:
     def __init__(self, cfg: HilConfig, names: dict, conn):
@@ -184,7 +222,7 @@ class TelemetryService:
         self._pending: dict[int, list] = {}
         self._snapshot: dict | None = None   # the loop's latest status and faults (DaemonPort.status)
         self._ids = itertools.count(1)
-        self._collectors: list[_StepCollector] = []
+        self._collectors: list = []   # the step tests' and excitations' collectors
         self._lock = threading.Lock()
         self.recorder = (Recorder(cfg.recording.directory, self.name, msgspec.to_builtins(cfg),
                                   cfg.recording.flush_interval_s, cfg.recording.max_file_bytes,
@@ -245,14 +283,15 @@ class TelemetryService:
             except ValueError as err:
                 self._answer(query, verb, payload, C.refuse(str(err), getattr(err, "field", None)))
                 return
-            if verb == "step":   # runs for its duration: a thread of its own, at most STEPS_MAX at once
+            if verb in ("step", "excite"):   # runs for its duration: a thread of its own, at most STEPS_MAX
                 if not self._steps.acquire(blocking=False):
-                    self._answer(query, verb, payload, C.refuse(f"{STEPS_MAX} step tests are running already"))
+                    self._answer(query, verb, payload, C.refuse(f"{STEPS_MAX} step tests or excitations are "
+                                                                f"running already"))
                     return
 
                 def run_step():
                     try:
-                        self._run_step(query, cmd, payload)
+                        (self._run_step if verb == "step" else self._run_excite)(query, cmd, payload)
                     except Exception as err:  # the step's thread answers too, whatever happens
                         self._answer(query, verb, payload, C.refuse(f"internal error: {type(err).__name__}: {err}"))
                     finally:
@@ -337,9 +376,11 @@ class TelemetryService:
                 request = json.loads(payload) if payload.strip() else {}
             except (ValueError, RecursionError, TypeError):
                 request = {"raw": bytes(payload[:200]).decode("utf-8", "replace")}
+            logged = reply if "trace" not in reply else {   # the samples are in the state channel already
+                **{k: v for k, v in reply.items() if k != "trace"}, "trace": "the axis's state channel"}
             self._record("/turret/commands", CommandLog(t_s=time.time() - self._t0_wall, verb=verb,
                                                         request=request if isinstance(request, dict) else {"value": request},
-                                                        reply=reply))
+                                                        reply=logged))
         except Exception:  # a recording problem must not cost the client its answer
             pass
         query.reply(query.key_expr, body)
@@ -405,7 +446,32 @@ class TelemetryService:
                     self._collectors.remove(col)
         self._answer(query, "step", payload, reply)
 
-    def _register(self, col: _StepCollector) -> None:
+    def _run_excite(self, query, cmd, payload: bytes) -> None:
+        dropped = self.state_ring.dropped
+        reply = self.request(cmd)
+        if reply.get("ok"):
+            col = _ExciteCollector(cmd.axis, reply["t_start_s"], reply["cycles"])
+            self._register(col)
+            why = self._await_step(col, reply["cycles"] * reply["period_s"])
+            n = len(col.trace["t_s"])
+            lost = self.state_ring.dropped - dropped
+            if why is None and lost:
+                why = (f"the excitation's record is incomplete ({n} of {reply['cycles']} cycles): the state ring "
+                       f"dropped {lost} cycles meanwhile (the telemetry process fell behind the loop)")
+            if why is None and col.aborted is not None:
+                deadline = time.monotonic() + 1.0   # the loop's event with the reason follows its cycles
+                while col.reason is None and time.monotonic() < deadline:
+                    time.sleep(0.02)
+                why = (f"{col.reason} (the axis {col.aborted})" if col.reason else
+                       f"the excitation was aborted after {n} of {reply['cycles']} cycles, the axis {col.aborted}: "
+                       f"see the events and faults")
+            reply = C.refuse(why) if why else {**reply, "samples": n, "trace": col.trace}
+            with self._lock:
+                if col in self._collectors:
+                    self._collectors.remove(col)
+        self._answer(query, "excite", payload, reply)
+
+    def _register(self, col) -> None:
         """Start feeding ``col``: first the cycles already taken from the ring since its start
         (the loop's reply can come after them, when this process is not behind), then, from
         the next batch on, the main loop feeds it. Under the lock the batches' registration
@@ -416,10 +482,10 @@ class TelemetryService:
                 if rec[0] >= col.start:
                     _, states = unflatten(rec, self.axes, self.kinds)
                     st = states[k]
-                    col.feed(st.t_s, st.position_rad, st.command)
+                    col.feed_state(st)
             self._collectors.append(col)
 
-    def _await_step(self, col: _StepCollector, duration_s: float) -> str | None:
+    def _await_step(self, col, duration_s: float) -> str | None:
         """Wait until the step's cycles have come through the state ring: None, or why not.
 
         The telemetry process may be behind the loop (a busy machine: ``ring_waiting``), so
@@ -460,6 +526,9 @@ class TelemetryService:
                 self._los(msg[1]["status"])
             elif kind == "event":
                 ev = Event(**msg[1])
+                with self._lock:
+                    for col in self._collectors:
+                        col.on_event(ev)
                 self._record("/turret/events", ev)
                 if self.session is not None:
                     self.pub_events.put(msgspec.json.encode(ev))
@@ -537,7 +606,7 @@ class TelemetryService:
                     self.pub_state[st.axis].put(data)
                 for col in collectors:
                     if col.axis == st.axis:
-                        col.feed(st.t_s, st.position_rad, st.command)
+                        col.feed_state(st)
             if self.recorder is not None:
                 with self._lock:
                     for st, data in zip(states, encoded):
