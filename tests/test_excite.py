@@ -156,22 +156,58 @@ def test_gains_take_the_tuned_rate_loop_and_notch_on_an_idle_axis(cs):
     h = cs.daemon.handle
     az = _axis(cs, "az")
     rl = az.controller.rate_loop
-    t = Tuning(30.0, 0.0, 0.0, (45.0, 8.0), 60.0, 0.005, (50.0, 8.0), 10.0, False, (150.0, 75.0, 20.0))
+    from turretd.control.build import rate_loop_gains
+    a30 = msgspec.structs.replace(az.config, control=msgspec.structs.replace(
+        az.config.control, rate=msgspec.structs.replace(az.config.control.rate, bandwidth_hz=30.0)))
+    kp30, ki30 = rate_loop_gains(a30)
+    # the design's rate gains, as from an identified inertia 3 % below the configured one
+    t = Tuning(30.0, 0.97 * kp30, 0.97 * ki30, (45.0, 8.0), 60.0, 0.005, (50.0, 8.0), 10.0, False,
+               (150.0, 75.0, 20.0))
     req = gains_request("az", t)
     assert not h(C.Gains(**req))["ok"]   # enabled: refused (disable first)
     assert h(C.Disable(axis="az"))["ok"]
     too_fast = msgspec.structs.replace(C.Gains(**req), rate_bandwidth_hz=500.0)
     r = h(too_fast)
     assert not r["ok"] and r["field"] == "rate_bandwidth_hz"
+    r = h(msgspec.structs.replace(C.Gains(**req), rate_bandwidth_hz=None))
+    assert not r["ok"] and r["field"] == "rate_bandwidth_hz"   # gains without the bandwidth they give
+    r = h(msgspec.structs.replace(C.Gains(**req), notch_width_hz=400.0))
+    assert not r["ok"] and r["field"] == "notch_width_hz"
     r = h(msgspec.structs.replace(C.Gains(**req), kp=100.0))   # above half the new rate loop's bandwidth
     assert not r["ok"] and r["field"] == "kp" and "30 Hz" in r["reason"]
     r = h(C.Gains(**req))
     assert r["ok"], r
     assert az.controller.rate_loop is rl                        # the same object (the LOS loop holds it)
-    assert rl.kp == pytest.approx(r["rate_loop"]["kp_a_per_rad_s"]) and r["rate_loop"]["bandwidth_hz"] == 30.0
+    assert rl.kp == pytest.approx(0.97 * kp30) and rl.ki == pytest.approx(0.97 * ki30)   # the design's, sent
+    assert r["rate_loop"]["kp_a_per_rad_s"] == pytest.approx(rl.kp) and r["rate_loop"]["bandwidth_hz"] == 30.0
     assert rl.output_filter is not None and r["rate_loop"]["notch_hz"] == 150.0
     assert r["kp"] == 60.0
     assert h(C.Enable(axis="az"))["ok"]
     assert h(C.Move(axis="az", position_rad=az.pos + math.radians(5)))["ok"]
     cs.run(3.0)
     assert abs(az.pos - az.generator.position) < 1e-4 and az.lifecycle.state == "enabled"
+
+
+def test_disable_and_shutdown_end_an_excitation_at_once(cs):
+    """The safety verbs do not wait for the next cycle: the rate loop's gains are back before
+    any command at the same boundary (an enable, a gains) sees the axis; the daemon's rest at
+    shutdown ends it too, so that the axes come to rest."""
+    from turretd.daemon import rest
+    h = cs.daemon.handle
+    el = _axis(cs, "el")
+    rl = el.controller.rate_loop
+    kp = rl.kp
+    assert h(C.Excite(axis="el", kind="resonance", duration_s=6.0))["ok"]
+    cs.run(0.5)
+    assert rl.kp == pytest.approx(0.25 * kp)
+    assert h(C.Disable(axis="el"))["ok"]
+    assert el.excite is None and rl.kp == kp
+    assert h(C.Enable(axis="el"))["ok"]
+    cs.run(0.5)
+    assert el.excite is None and rl.kp == kp and el.generator.mode == "hold"
+    assert h(C.Excite(axis="el", kind="resonance", duration_s=6.0))["ok"]
+    cs.run(0.5)
+    rest.begin(cs.daemon)
+    assert el.excite is None and rl.kp == kp
+    cs.run(1.0)
+    assert rest.at_rest(cs.daemon)

@@ -73,7 +73,7 @@ def identify_cmd(offline, turret, axis, duration, sweep_rate, multisine_rate, se
         except TurretdError as err:   # no daemon, no reply: as the other client commands
             click.echo(f"turretd: error: {err}", err=True)
             sys.exit(2)
-        except (ValueError, RuntimeError) as err:
+        except (ValueError, RuntimeError, ArithmeticError) as err:
             raise click.ClickException(str(err)) from err
     try:
         if plot:

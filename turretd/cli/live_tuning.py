@@ -20,14 +20,33 @@ RESONANCE_SEED = 2   # the resonance search's phases (offline: run_resonance's d
 
 
 def daemon_turret(c) -> TurretConfig:
-    """The turret configuration the daemon runs (its ``config`` verb)."""
+    """The turret configuration the daemon runs: its file's (the ``config`` verb) with the gains
+    it runs now (``status``: a ``gains`` or an earlier ``tune --apply`` changes the position law
+    and the rate loop, not the file)."""
     r = c.request("config")
     if not r.get("ok"):
         raise TurretdError(f"config: {r.get('reason')}")
     try:
-        return msgspec.convert(r["config"], HilConfig).turret
+        turret = msgspec.convert(r["config"], HilConfig).turret
     except msgspec.ValidationError as err:
         raise TurretdError(f"the daemon's configuration does not decode here (another version?): {err}") from None
+    st = c.request("status")
+    if not st.get("ok"):
+        raise TurretdError(f"status: {st.get('reason')}")
+    axes = dict(turret.axes)
+    for name, a in st.get("axes", {}).items():
+        if name not in axes or a.get("structure") != "cascade" or not a.get("rate_loop"):
+            continue
+        cfg = axes[name]
+        rl = a["rate_loop"]
+        rate = msgspec.structs.replace(cfg.control.rate, bandwidth_hz=rl["bandwidth_hz"],
+                                       kp_a_per_rad_s=rl["kp_a_per_rad_s"], ki_a_per_rad=rl["ki_a_per_rad"],
+                                       notch_hz=rl["notch_hz"], notch_width_hz=rl["notch_width_hz"],
+                                       notch_depth_db=rl["notch_depth_db"] or cfg.control.rate.notch_depth_db)
+        cascade = msgspec.structs.replace(cfg.control.cascade, kp=a["kp"], ki=a["ki"])
+        axes[name] = msgspec.structs.replace(cfg, control=msgspec.structs.replace(cfg.control, rate=rate,
+                                                                                 cascade=cascade))
+    return msgspec.structs.replace(turret, axes=axes)
 
 
 def _excite(c, request: dict, show: bool) -> dict:
@@ -94,8 +113,8 @@ def _identify(c, cfg: TurretConfig, axis: str, spec: I.IdentifySpec, show: bool)
 def gains_request(axis: str, t) -> dict:
     """The ``gains`` request of a design (:class:`~turretd.analysis.tune.Tuning`)."""
     req = {"axis": axis, "kp": t.kp, "ki": t.ki}
-    if not t.rate_kept:
-        req["rate_bandwidth_hz"] = t.rate_bandwidth_hz
+    if not t.rate_kept:   # the design's gains (from the identified inertia), and the bandwidth they give
+        req.update(rate_bandwidth_hz=t.rate_bandwidth_hz, rate_kp_a_per_rad_s=t.rate_kp, rate_ki_a_per_rad=t.rate_ki)
     if t.notch is not None:
         req.update(notch_hz=t.notch[0], notch_width_hz=t.notch[1], notch_depth_db=t.notch[2])
     return req
@@ -110,9 +129,9 @@ def _ok(r: dict, what: str) -> dict:
 def apply(c, axis: str, t) -> dict:
     """Disable the axis, send the design, enable it again: the ``gains`` reply."""
     _ok(c.request("disable", {"axis": axis}), "disable")
-    g = _ok(c.request("gains", gains_request(axis, t)), "gains")
-    _ok(c.request("enable", {"axis": axis}), "enable")
-    return g
+    g = c.request("gains", gains_request(axis, t))
+    _ok(c.request("enable", {"axis": axis}), "enable")   # enabled again, the design taken or not
+    return _ok(g, "gains")
 
 
 def live_step(c, axis: str, amplitude: float, duration: float, band_rad: float, show: bool) -> dict:

@@ -131,6 +131,9 @@ class Excite(_Cmd, tag="excite"):
 RateBandwidth = _num("the cascade's rate loop redesigned for this bandwidth [Hz] (its PI from the configured "
                      "inertia, as control.rate.bandwidth_hz); per axis at most a tenth of the loop rate",
                      gt=0, le=1000.0)
+RateKp = _num("the rate loop's P gain [A/(rad/s)] (with rate_bandwidth_hz: the design's, instead of the "
+               "PI from the configured inertia)", ge=0, le=1e4)
+RateKi = _num("the rate loop's I gain [A/rad]", ge=0, le=1e7)
 NotchHz = _num("a notch on the rate loop's current command at this frequency [Hz]; per axis below 0.45 "
                "of the loop rate", gt=0, le=10000.0)
 NotchWidth = _num("the notch's width [Hz] (default half its frequency)", gt=0, le=10000.0)
@@ -146,6 +149,8 @@ class Gains(_Cmd, tag="gains"):
     ki: Ki | None = None
     kd: Kd | None = None
     rate_bandwidth_hz: RateBandwidth | None = None
+    rate_kp_a_per_rad_s: RateKp | None = None
+    rate_ki_a_per_rad: RateKi | None = None
     notch_hz: NotchHz | None = None
     notch_width_hz: NotchWidth | None = None
     notch_depth_db: NotchDepth | None = None
@@ -279,7 +284,7 @@ def parse(verb: str, payload: bytes) -> Command:
         raise CommandError(f"request could not be decoded: {type(err).__name__}: {err}", WHOLE) from None
     for name in ("position_rad", "rate_rad_s", "accel_rad_s2", "amplitude_rad", "duration_s",
                  "settling_band", "kp", "ki", "kd", "sweep_rate_rad_s", "sweep_hz", "multisine_rate_rad_s",
-                 "current_a", "rate_bandwidth_hz", "notch_hz", "notch_width_hz", "notch_depth_db"):
+                 "current_a", "rate_bandwidth_hz", "rate_kp_a_per_rad_s", "rate_ki_a_per_rad", "notch_hz", "notch_width_hz", "notch_depth_db"):
         v = getattr(cmd, name, None)
         if isinstance(v, float) and not math.isfinite(v):
             raise CommandError(f"{name} must be finite", name)

@@ -159,12 +159,17 @@ def _step(d, cmd, targets) -> dict:
 
 
 def _rate_design(axis_cfg, cmd):
-    """The axis's configuration with the rate loop of ``cmd`` (its bandwidth: the PI designed
-    from the configured inertia, as a turret file's ``bandwidth_hz`` without gains; its notch)."""
+    """The axis's configuration with the rate loop of ``cmd``: its bandwidth (the PI designed
+    from the configured inertia, as a turret file's ``bandwidth_hz`` without gains, unless the
+    gains come too: ``tune --apply`` sends the design's, from the identified inertia), its notch."""
     r = axis_cfg.control.rate
     changes = {}
     if cmd.rate_bandwidth_hz is not None:
         changes.update(bandwidth_hz=cmd.rate_bandwidth_hz, kp_a_per_rad_s=None, ki_a_per_rad=None)
+    if cmd.rate_kp_a_per_rad_s is not None:   # the design's gains (from the identified inertia)
+        changes["kp_a_per_rad_s"] = cmd.rate_kp_a_per_rad_s
+    if cmd.rate_ki_a_per_rad is not None:
+        changes["ki_a_per_rad"] = cmd.rate_ki_a_per_rad
     if cmd.notch_hz is not None:
         changes.update(notch_hz=cmd.notch_hz, notch_width_hz=cmd.notch_width_hz)
     if cmd.notch_depth_db is not None:

@@ -46,8 +46,10 @@ def plan_for(ax, cmd, period_s: float):
 
 
 class Excitations:
-    def __init__(self, period_s: float, event):
-        self.period_s, self.event = period_s, event
+    def __init__(self, period_s: float, event, decimation: int = 1):
+        """``decimation``: the state record goes out every this many cycles (an excitation's
+        record needs every cycle)."""
+        self.period_s, self.event, self.decimation = period_s, event, decimation
 
     def begin(self, ax, cmd, t: float) -> dict:
         """Start ``cmd`` on ``ax`` (enabled, checked by the dispatcher): the reply."""
@@ -57,6 +59,9 @@ class Excitations:
                             f"under the cascade's rate loop")
         if ax.excite is not None:
             return C.refuse(f"{ax.name}: an excitation is running; stop it first")
+        if self.decimation > 1:
+            return C.refuse(f"the state record goes out every {self.decimation} cycles (zenoh.state_rate_hz below "
+                            f"the loop rate): an excitation's record needs every cycle")
         if ax.stepping or ax.generator.mode != "hold":
             doing = "stepping" if ax.stepping else {"move": "moving", "jog": "jogging"}.get(ax.generator.mode,
                                                                                            ax.generator.mode)
@@ -85,6 +90,9 @@ class Excitations:
         u = X.command(plan, ax.controller.rate_loop, run.k, ax.pos, ax.rate, dt)
         if not math.isfinite(u):
             return None, f"non-finite excitation command {u!r}"
+        notch = run.saved[2]
+        if notch is not None and ax.controller.rate_loop.output_filter is None:
+            notch.update(u)   # set aside for the search: kept fed, so that it comes back without a bump
         run.k += 1
         ax.ref = plan.path(run.k - 1)
         return u, None

@@ -32,7 +32,7 @@ import math
 import threading
 import time
 
-from drivers.devices import FrameRouter, HostLink, InsLink, TrackerLink
+from drivers.devices import FrameRouter, HostLink, InsLink, Nmea0183InsLink, TrackerLink
 from drivers.protocol import DriveMode, HostState
 from drivers.transports.base import Transport
 from turretd.config.schema import HilConfig
@@ -61,7 +61,8 @@ class Daemon:
     """Drivers, controllers and lifecycles for a :class:`HilConfig` on ``transport``."""
 
     def __init__(self, cfg: HilConfig, transport: Transport, clock=time.monotonic,
-                 extra_transports: list[Transport] | None = None, port=None, trace_s: float | None = None):
+                 extra_transports: list[Transport] | None = None, port=None, trace_s: float | None = None,
+                 ins_line=None):
         """``port`` connects the command API and telemetry (:class:`NullPort` if None);
         ``trace_s``: seconds of per-cycle trace kept for the result (default: the profile)."""
         self.cfg, self.turret, self.transport, self.clock = cfg, cfg.turret, transport, clock
@@ -100,14 +101,19 @@ class Daemon:
                                    lp.ss1_standstill_rad_s, self.bus, transport)
         self.sight = Sightline(self.turret, self.by_name, self.period_s, self.event)
         self.ins_link = None                    # the ship's INS on the bus, where the turret has one
+        self.ins_line = None                    # ... or its NMEA 0183 serial line (device_links.ins)
         if self.turret.ins is not None and self.sight.loop is not None:
-            self.ins_link = InsLink()
-            self.router.add(self.ins_link.routes())
+            if "ins" in cfg.device_links:
+                self.ins_link, self.ins_line = Nmea0183InsLink(), ins_line
+            else:
+                self.ins_link = InsLink()
+                self.router.add(self.ins_link.routes())
+        self._ins_line_lost = False
         self.tracker_link = None                # the video tracker's reports, where the LOS modes can run
         if self.sight.loop is not None:
             self.tracker_link = TrackerLink()
             self.router.add(self.tracker_link.routes())
-        self.excitations = Excitations(self.period_s, self.event)   # the identification's `excite`
+        self.excitations = Excitations(self.period_s, self.event, getattr(self.port, "decimation", 1))
         self.motion = MotionUpdate(self.latch, self.controlled_stops, self.profile, self.sight, self.excitations)
         self._next_hb = self._slow_dt = 0.0
         self.startup_error: str | None = None   # set when a stream was not armed in time
@@ -187,6 +193,15 @@ class Daemon:
         self._next_hb = -math.inf
         self.heartbeat(self.now, HostState.RUNNING)
 
+    def _drain_ins_line(self, now: float) -> None:
+        """The INS's NMEA 0183 sentences since the last cycle, into its link; a line gone
+        is announced once (its silence then makes the INS stale, as any INS's)."""
+        line = self.ins_line
+        line.drain(self.ins_link, now)
+        if line.lost is not None and not self._ins_line_lost:
+            self._ins_line_lost = True
+            self.event("ins", None, "ins_line_lost", f"{line.name}: {line.lost}")
+
     # -- one cycle ----------------------------------------------------------------------
     def cycle(self, t: float, dt: float, now: float, lateness_ns: int) -> None:
         pc = time.perf_counter_ns
@@ -228,6 +243,8 @@ class Daemon:
         sight = self.sight
         if sight.loop is not None:
             try:
+                if self.ins_line is not None:
+                    self._drain_ins_line(now)
                 if self.ins_link is not None:
                     sight.ins(self.ins_link.latest, t, now)
                 sight.observe(t, dt)

@@ -15,6 +15,8 @@ def begin(d) -> float:
     """Every enabled axis decelerates to rest (a step in progress from where the axis is);
     returns how long it may take [s of loop time]."""
     for ax in d.axes:
+        if ax.excite is not None:   # its gains back, then the same deceleration
+            d.excitations.end(ax, d.t_now, "the daemon is stopping")
         if ax.lifecycle.state == ENABLED:
             if ax.stepping:   # decelerate from where the axis is, not from the step's end
                 ax.generator.rebase(ax.position, ax.gyro.guard.last)

@@ -21,9 +21,12 @@ def enable(d, ax) -> str | None:
 
 
 def disable(d, ax) -> None:
-    """Output off, brake on; a controlled stop in progress is cut."""
+    """Output off, brake on; a controlled stop in progress is cut, an excitation ended (its
+    rate loop's gains back at once: a command at the same boundary finds them)."""
     was = ax.lifecycle.state
     ax.lifecycle.disable()
+    if ax.excite is not None:
+        d.excitations.end(ax, d.t_now, "disabled")
     ax.stepping = False
     if was == ENABLED:
         d.event("state", ax.name, None, "disabled")

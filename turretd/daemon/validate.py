@@ -279,12 +279,20 @@ def _gains(cmd, axis: AxisConfig, lim, rate_limit: float, gen, structure, name: 
                             "is for offline studies only (turretd step --offline)", "controller")
         return C.refuse(f"controller must be one of {LIVE_CONTROLLERS}, got {cmd.controller!r}", "controller")
     cascade = (structure or axis.control.structure) == "cascade"
-    rate_fields = [f for f in ("rate_bandwidth_hz", "notch_hz", "notch_width_hz", "notch_depth_db")
+    rate_fields = [f for f in ("rate_bandwidth_hz", "rate_kp_a_per_rad_s", "rate_ki_a_per_rad", "notch_hz",
+                               "notch_width_hz", "notch_depth_db")
                    if getattr(cmd, f) is not None]
     if rate_fields and not cascade:
         return C.refuse(f"{name} runs the {structure or axis.control.structure!r} structure: it has no rate loop "
                         f"to redesign", rate_fields[0])
     bw = cmd.rate_bandwidth_hz
+    if (cmd.rate_kp_a_per_rad_s is not None or cmd.rate_ki_a_per_rad is not None) and bw is None:
+        return C.refuse("rate loop gains come with the bandwidth they were designed for (rate_bandwidth_hz: "
+                        "it bounds the position kP)", "rate_bandwidth_hz")
+    width = cmd.notch_width_hz
+    f0 = cmd.notch_hz if cmd.notch_hz is not None else axis.control.rate.notch_hz
+    if width is not None and f0 is not None and width >= 2 * f0:
+        return C.refuse(f"notch width {width:g} Hz: below twice its frequency {f0:g} Hz", "notch_width_hz")
     if bw is not None and period_s and bw > RATE_BANDWIDTH_FRACTION / period_s:
         return C.refuse(f"rate loop bandwidth {bw:g} Hz above {RATE_BANDWIDTH_FRACTION / period_s:g} Hz "
                         f"({RATE_BANDWIDTH_FRACTION:g} of the loop rate)", "rate_bandwidth_hz")
