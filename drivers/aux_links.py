@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from .devices import LinkHealth, PgnRoute
-from .protocol import FrameError, nmea2000
+from .protocol import FrameError, nmea0183, nmea2000
 from .protocol.tracker import TRACKER_TRACK_ID, FrameUnwrap, TrackerStatus, decode
 
 TWO_PI = 2.0 * math.pi
@@ -262,3 +262,87 @@ class TurretDevices:
             if link is not None:
                 r.update(link.routes())
         return r
+
+
+@dataclass
+class Nmea0183Health(LinkHealth):
+    """:class:`~drivers.devices.LinkHealth` of an NMEA 0183 INS line: ``frames`` counts the
+    ``$PASHR`` samples accepted, ``crc_errors`` sentences with a missing or wrong checksum,
+    ``length_errors`` lines longer than a sentence can be, ``repeats`` samples with the time
+    stamp of the last one (the sentences carry no counter)."""
+
+    syntax: int = 0      # lines that are no NMEA sentence
+    unknown: int = 0     # sentences of other kinds: passed over
+    range: int = 0       # angles empty or outside their range
+    not_true: int = 0    # headings not referenced to true north
+    imu_failed: int = 0  # samples whose IMU status says not satisfactory: dropped
+    headings: int = 0    # $HEHDT sentences (counted; $PASHR carries the heading used)
+
+    def as_dict(self) -> dict:
+        return {**super().as_dict(), "syntax": self.syntax, "unknown": self.unknown, "range": self.range,
+                "not_true": self.not_true, "imu_failed": self.imu_failed, "headings": self.headings}
+
+
+class Nmea0183InsLink:
+    """The ship's INS as NMEA 0183 sentences on a serial line (:mod:`drivers.protocol.nmea0183`):
+    bytes in (:meth:`feed`, from :class:`~drivers.transports.nmea_line.NmeaLine`), one
+    :class:`InsReading` per ``$PASHR`` out (``latest``, replaced whole), its rates None (the
+    sentence carries none: the LOS estimate then takes the deck rates from the attitudes), its
+    ``received_s`` the time the line's end was read, ``sid`` None. Malformed lines are counted
+    by reason and dropped; a line without an end within :data:`~drivers.protocol.nmea0183.MAX_LINE`
+    characters is cut and counted."""
+
+    def __init__(self):
+        self.latest: InsReading | None = None
+        self.health = Nmea0183Health()
+        self.event = threading.Event()
+        self._buf = bytearray()
+        self._last_time: float | None = None
+
+    def feed(self, data: bytes, received_s: float) -> None:
+        buf = self._buf
+        buf += data
+        while True:
+            end = buf.find(b"\n")
+            if end < 0:
+                if len(buf) > nmea0183.MAX_LINE:
+                    self.health.length_errors += 1
+                    del buf[:]
+                return
+            line = bytes(buf[:end])
+            del buf[:end + 1]
+            if len(line) > nmea0183.MAX_LINE + 1:
+                self.health.length_errors += 1
+                continue
+            if line.strip():
+                self.on_line(line, received_s)
+
+    def on_line(self, line: bytes, received_s: float) -> None:
+        h = self.health
+        try:
+            s = nmea0183.parse(line)
+        except nmea0183.SentenceError as err:
+            if err.reason == "checksum":
+                h.crc_errors += 1
+            elif err.reason == "syntax":
+                h.syntax += 1
+            elif err.reason == "unknown":
+                h.unknown += 1
+            elif err.reason == "not_true":
+                h.not_true += 1
+            else:
+                h.range += 1
+            return
+        if isinstance(s, nmea0183.Heading):
+            h.headings += 1
+            return
+        if not s.imu_ok:
+            h.imu_failed += 1
+            return
+        if s.time_of_day_s is not None and s.time_of_day_s == self._last_time:
+            h.repeats += 1
+            return
+        self._last_time = s.time_of_day_s
+        h.frames += 1
+        self.latest = _new(InsReading, (s.roll_rad, s.pitch_rad, s.yaw_rad, None, None, None, received_s, None))
+        self.event.set()

@@ -247,7 +247,7 @@ class FrameRouter:
         self.unknown += 1
 
 
-_AUX = ("InsLink", "InsReading", "InsHealth", "TrackerLink", "TrackerReading", "TrackerHealth", "TurretDevices")
+_AUX = ("InsLink", "InsReading", "InsHealth", "Nmea0183InsLink", "TrackerLink", "TrackerReading", "TrackerHealth", "TurretDevices")
 
 
 def __getattr__(name: str):

@@ -33,7 +33,7 @@ from turretd.config.schema import SimConfig, TurretConfig
 from turretd.control.frames import deck_to_earth, matmul, rot_y, rot_z
 
 from .faults import FaultInjector
-from .ins import SimulatedIns, ins_frames
+from .ins import SimulatedIns, ins_frames, ins_sentence
 from .targets import PathTarget, crossing, weave
 from .tracker import SimulatedTracker, TrackerConfig
 
@@ -46,8 +46,10 @@ _TRACKER_SEED_CHILD = 100
 class AuxDevices:
     """The INS and the tracker of one simulated turret (either or both may be absent)."""
 
-    def __init__(self, turret: TurretConfig, sim: SimConfig, faults: FaultInjector):
+    def __init__(self, turret: TurretConfig, sim: SimConfig, faults: FaultInjector, nmea0183: bool = False):
+        """``nmea0183``: the INS speaks NMEA 0183 ($PASHR lines, on its serial line), not NMEA 2000."""
         self.faults = faults
+        self.nmea0183 = nmea0183
         self.ins: SimulatedIns | None = None
         self.tracker: SimulatedTracker | None = None
         self.target: PathTarget | None = None
@@ -57,6 +59,7 @@ class AuxDevices:
                 raise ValueError(f"sim.ins: turret {turret.name!r} has no [ins] table")
             rng = np.random.default_rng(np.random.SeedSequence(turret.seed).spawn(_INS_SEED_CHILD + 1)[-1])
             self.ins = SimulatedIns(turret.ins, turret.period_s, rng)
+            self.ins_cfg = turret.ins
         if sim.target != "none":
             self.target = TARGETS[sim.target](turret.ship)
             rng = np.random.default_rng(np.random.SeedSequence(turret.seed, spawn_key=(_TRACKER_SEED_CHILD,)))
@@ -77,8 +80,11 @@ class AuxDevices:
                 self.ins_samples += 1
                 if self.faults.active:
                     sample = self.faults.ins_sample(sample)
-                for frame_id, data in ins_frames(sample, INS_SOURCE_ADDRESS):
-                    out.append(("ins", frame_id, data))
+                if self.nmea0183:
+                    out.append(("ins", 0, ins_sentence(sample, self.ins_cfg)))
+                else:
+                    for frame_id, data in ins_frames(sample, INS_SOURCE_ADDRESS):
+                        out.append(("ins", frame_id, data))
         tracker = self.tracker
         if tracker is not None:
             r_el = target = None

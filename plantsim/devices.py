@@ -132,7 +132,8 @@ class SimulatedTurret:
         self.voltage_nominal = [turret.axes[name].driver.voltage_limit_v for name in self.names]
         self.continuous = [turret.axes[name].limits.continuous for name in self.names]
         self.faults = FaultInjector(self.names, sim.faults)
-        self.aux = AuxDevices(turret, sim, self.faults)
+        self._ins_line = self._links.get((None, "ins"))   # the INS on an NMEA 0183 line, not on CAN
+        self.aux = AuxDevices(turret, sim, self.faults, nmea0183=self._ins_line is not None)
         self._aux_on = self.aux.active   # read every tick: an attribute, not the property
         self._aux_frames: list[tuple[str, int, bytes]] = []
         self.ambient_c = 30.0
@@ -267,8 +268,9 @@ class SimulatedTurret:
                 out(k, "driver", send, fb.frame_id,
                     fb.pack((_clamp(cur, 32.7), _clamp(volt, 655), _clamp(temp, 127), faults),
                             (tick // self._fb_every) & 0xFF))
+        ins_line = self._ins_line
         for device, frame_id, data in self._aux_frames:   # INS, tracker: before the sensor frames
-            out(None, device, send, frame_id, data)
+            out(None, device, ins_line.send if device == "ins" and ins_line is not None else send, frame_id, data)
         for k, (enc_frame, gyro_frame) in enumerate(self._readings):
             send_enc, send_gyro = self._senders[k]
             out(k, "encoder", send_enc, self._enc[k].frame_id, enc_frame)

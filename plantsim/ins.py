@@ -24,6 +24,7 @@ kind, not a model of any one unit's filter):
 Deterministic for a given generator: the three biases are its first draws, the noise
 follows in the order roll, pitch, heading of each sample.
 
+:func:`ins_sentence` puts a sample on a serial line as NMEA 0183 instead (``$PASHR``).
 :func:`ins_frames` puts a sample on the bus as NMEA 2000 (:mod:`drivers.protocol.nmea2000`):
 the yaw rate in PGN 127251, the roll and pitch rates in our proprietary PGN 65440, the
 angles in PGN 127257 — here, since it joins the model to the codec. The frames carry no capture time: the
@@ -38,7 +39,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from drivers.protocol import nmea2000
+from drivers.protocol import nmea0183, nmea2000
 from turretd.config.schema import InsConfig
 
 from .sensors import _Normals
@@ -143,6 +144,14 @@ class SimulatedIns:
 
 def _quantise(x: float, step: float) -> float:
     return math.floor(x / step + 0.5) * step
+
+
+def ins_sentence(sample: InsSample, cfg: InsConfig) -> bytes:
+    """A sample as NMEA 0183 (:mod:`drivers.protocol.nmea0183`): one ``$PASHR`` line, its time
+    the capture time of day, its accuracies the grade's noise; no rates (the sentence has
+    none), no heave (the ship model has none: 0)."""
+    return nmea0183.pashr(sample.captured_s, sample.roll_rad, sample.pitch_rad, sample.yaw_rad, 0.0,
+                          cfg.roll_pitch_noise_rad, cfg.heading_noise_rad)
 
 
 def ins_frames(sample: InsSample, source: int = nmea2000.DEFAULT_SOURCE) -> list[tuple[int, bytes]]:

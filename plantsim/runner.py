@@ -15,14 +15,18 @@ def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
     from plantsim.serial_endpoint import SerialEndpoint
     hub = RemoteHub(cfg.sim.hub, cfg.sim.bus) if cfg.sim.hub is not None else None
     transport = open_bus(cfg.sim.bus)
-    endpoints = {name: SerialEndpoint(link.sim_listen.host, link.sim_listen.port)
+    endpoints = {name: SerialEndpoint(link.sim_listen.host, link.sim_listen.port, raw=link.protocol == "nmea0183")
                  for name, link in cfg.serial.items() if link.sim_listen is not None}
     axis_index = {name: k for k, name in enumerate(cfg.turret.axes)}
     links = {}
     for key, link in cfg.device_links.items():
+        if link not in endpoints:
+            continue
+        if key == "ins":   # the INS's NMEA 0183 line
+            links[(None, "ins")] = endpoints[link]
+            continue
         axis, _, device = key.partition(".")
-        if link in endpoints:
-            links[(axis_index[axis], device)] = endpoints[link]
+        links[(axis_index[axis], device)] = endpoints[link]
     sim = SimulatedTurret(cfg.turret, cfg.sim, transport, lockstep, links=links)
     if lockstep:   # the drivers' host watchdog counts simulated time: a host stalled by a busy
         # machine (between SYNCs nothing moves) is not a lost host

@@ -2,7 +2,9 @@
 
 The daemon opens it as ``socket://127.0.0.1:PORT`` through pyserial, exactly as it opens a
 ``/dev/ttyUSB0`` on the turret; the bytes are those of :mod:`drivers.serial_framing`.
-One peer at a time; frames sent while nobody is connected are dropped and counted.
+One peer at a time; frames sent while nobody is connected are dropped and counted. A raw
+endpoint (``raw=True``: a line of NMEA 0183 text, the ship's INS) sends each ``data`` as it
+is, without the framing.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ from turretd.errors import TurretdError
 
 
 class SerialEndpoint:
-    def __init__(self, host: str, port: int):
+    def __init__(self, host: str, port: int, raw: bool = False):
+        self.raw = raw
         self._srv = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
         self._srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
@@ -51,7 +54,7 @@ class SerialEndpoint:
                 self.dropped += 1
                 return False
             try:
-                peer.sendall(encode_frame(frame_id, data))
+                peer.sendall(data if self.raw else encode_frame(frame_id, data))
             except OSError:
                 self._peer = None
                 self.dropped += 1

@@ -147,7 +147,7 @@ def test_hil_presets_load():
 
 
 @pytest.mark.parametrize("edit,path,reason", [
-    (('"az.gyro" = "gyro_line"', '"az.compass" = "gyro_line"'), "device_links.az.compass", "expected <axis>.encoder"),
+    (('"az.gyro" = "gyro_line"', '"az.compass" = "gyro_line"'), "device_links.az.compass", "expected ins, or <axis>.encoder"),
     (('"az.gyro" = "gyro_line"', '"az.gyro" = "nope"'), "device_links.az.gyro", "no serial link 'nope'"),
     (('sim_listen = { host = "127.0.0.1"', 'sim_listen = { host = "10.0.0.5"'), "serial.gyro_line.sim_listen.host",
      "not a loopback"),

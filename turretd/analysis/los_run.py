@@ -53,10 +53,14 @@ class LosSpec:
     feedforward: bool = True
     bearing_rad: float = 0.0                    # point: the earth direction
     pointed_elevation_rad: float = 0.0
+    ins_protocol: str = "nmea2000"              # nmea0183: each sample through a $PASHR line and
+                                                # back (drivers.protocol.nmea0183): no rates
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.ins_protocol not in ("nmea2000", "nmea0183"):
+            raise ValueError(f"ins_protocol must be nmea2000 or nmea0183, got {self.ins_protocol!r}")
         if not 0 <= self.engage_s <= self.measure_from_s < self.duration_s:
             raise ValueError(f"need 0 <= engage_s ({self.engage_s}) <= measure_from_s "
                              f"({self.measure_from_s}) < duration_s ({self.duration_s})")
@@ -116,8 +120,12 @@ def run_los(cfg: TurretConfig, spec: LosSpec, csv_path: str | None = None) -> di
     plant.axes[1].reset(spec.elevation_rad)
     ctls = [build_axis_controller(cfg.axes[n], period) for n in ("az", "el")]
     loop = build_los_loop(cfg, ctls[0], ctls[1], spec.feedforward)
-    ins = SimulatedIns(cfg.ins or InsConfig(), period, np.random.default_rng(
-        np.random.SeedSequence(cfg.seed).spawn(8)[7]))
+    ins_cfg = cfg.ins or InsConfig()
+    ins = SimulatedIns(ins_cfg, period, np.random.default_rng(np.random.SeedSequence(cfg.seed).spawn(8)[7]))
+    nmea0183 = spec.ins_protocol == "nmea0183"
+    if nmea0183:
+        from drivers.protocol.nmea0183 import parse as parse_sentence
+        from plantsim.ins import ins_sentence
     refs = (spec.azimuth_rad, spec.elevation_rad)
     modes = [DriveMode.CURRENT, DriveMode.CURRENT]
     warm = int(round(spec.warmup_s / period))
@@ -136,9 +144,13 @@ def run_los(cfg: TurretConfig, spec: LosSpec, csv_path: str | None = None) -> di
         gyro = (plant.read_gyro(0), plant.read_gyro(1))
         s = ins.update(t, *plant.attitude)
         if s is not None:
-            rates = (None if s.roll_rate_rad_s is None else
-                     (s.roll_rate_rad_s, s.pitch_rate_rad_s, s.yaw_rate_rad_s))
-            loop.ins(s.captured_s, s.roll_rad, s.pitch_rad, s.yaw_rad, t, *enc, rates)
+            if nmea0183:   # the daemon's path for a $PASHR line: the angles as they parse, no rates
+                a = parse_sentence(ins_sentence(s, ins_cfg))
+                loop.ins(s.captured_s, a.roll_rad, a.pitch_rad, a.yaw_rad, t, *enc, None)
+            else:
+                rates = (None if s.roll_rate_rad_s is None else
+                         (s.roll_rate_rad_s, s.pitch_rate_rad_s, s.yaw_rate_rad_s))
+                loop.ins(s.captured_s, s.roll_rad, s.pitch_rad, s.yaw_rad, t, *enc, rates)
         observed = loop.observe(t, enc[0], enc[1], gyro[0], gyro[1], period)
         if k == engage:
             v_cmd = plant.los()

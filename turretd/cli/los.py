@@ -58,19 +58,27 @@ def _live(verb: str, payload: dict, endpoints, name, user, password_file, as_jso
 @click.option("--offline", is_flag=True, help="simulate plant, INS and controller in this process "
                                              "(without it: the running daemon holds its LOS)")
 @click.option("--no-feedforward", "no_ff", is_flag=True, help="offline: without the friction/unbalance feed-forward")
+@click.option("--ins", "ins_protocol", type=click.Choice(["nmea2000", "nmea0183"]), default="nmea2000",
+              show_default=True, help="offline: the INS's samples as NMEA 2000 (angles and rates) or as "
+                                      "NMEA 0183 $PASHR lines (angles only)")
 @_ship_options
 @client_options
-def stabilise_cmd(offline, no_ff, turret, sea_state, speed_kn, heading_deg, duration, seed, azimuth, elevation,
+def stabilise_cmd(offline, no_ff, ins_protocol, turret, sea_state, speed_kn, heading_deg, duration, seed, azimuth, elevation,
                   as_json, csv_path, sets, endpoints, name, user, password_file):
     """Hold the line of sight in inertial space. Live: the daemon holds the LOS it has now
     (both axes enabled, the INS heard). Offline: measure it against the joint-mode baseline
     and the design's gyro floor, from the same seed and sea."""
     if not offline:
+        if ins_protocol != "nmea2000":
+            raise click.UsageError("--ins is offline: the daemon takes the INS its configuration names "
+                                   "(device_links.ins for NMEA 0183)")
         _live("stabilise", {}, endpoints, name, user, password_file, as_json, "stabilising")
         return
     from ..analysis.los_run import LosSpec, stabilise_report
     cfg = offline_turret(turret, sets, sea_state, speed_kn, heading_deg, seed)
-    r = stabilise_report(cfg, LosSpec("stabilise", duration, azimuth, elevation, feedforward=not no_ff), csv_path)
+    r = stabilise_report(cfg, LosSpec("stabilise", duration, azimuth, elevation, feedforward=not no_ff,
+                                      ins_protocol=ins_protocol), csv_path)
+    r["ins_protocol"] = ins_protocol
     if as_json:
         click.echo(json.dumps(r))
         return

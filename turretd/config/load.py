@@ -356,13 +356,24 @@ def _hil_from_data(raw_dict: dict, base: Path, src: str, explicit_period: bool):
             raise ConfigError(f"profile.moves[{k}].t_s", f"{move.t_s} s is after the end of the "
                                                           f"profile ({raw.profile.duration_s} s)", src)
     for key, link in raw.device_links.items():
-        axis, _, device = key.partition(".")
-        if axis not in turret.axes or device not in ("encoder", "gyro"):
-            raise ConfigError(f"device_links.{key}", "expected <axis>.encoder or <axis>.gyro with an axis "
-                                                     f"of turret {turret.name!r} ({', '.join(turret.axes)})", src)
         if link not in raw.serial:
             raise ConfigError(f"device_links.{key}", f"no serial link {link!r}; defined: "
                                                      f"{', '.join(raw.serial) or 'none'}", src)
+        protocol = raw.serial[link].protocol
+        if key == "ins":
+            if turret.ins is None:
+                raise ConfigError("device_links.ins", f"turret {turret.name!r} has no [ins] table", src)
+            if protocol != "nmea0183":
+                raise ConfigError("device_links.ins", f"the INS on a serial line speaks NMEA 0183: serial.{link}."
+                                                      f"protocol must be \"nmea0183\", not {protocol!r}", src)
+            continue
+        axis, _, device = key.partition(".")
+        if axis not in turret.axes or device not in ("encoder", "gyro"):
+            raise ConfigError(f"device_links.{key}", "expected ins, or <axis>.encoder or <axis>.gyro with an axis "
+                                                     f"of turret {turret.name!r} ({', '.join(turret.axes)})", src)
+        if protocol != "framed":
+            raise ConfigError(f"device_links.{key}", f"serial.{link} carries {protocol}: an axis's {device} "
+                                                     f"needs a framed line", src)
     for k, inj in enumerate(raw.sim.faults):
         if inj.device in UNIT_DEVICE_KINDS and inj.kind not in UNIT_DEVICE_KINDS[inj.device]:
             raise ConfigError(f"sim.faults[{k}].kind", f"{inj.kind!r} does not apply to the {inj.device}; it "

@@ -649,6 +649,9 @@ class SerialLinkConfig(_Base, kw_only=True):
     url: _d(str, "what the daemon opens [device path or pyserial URL]")
     baudrate: _i(300, 20_000_000, desc="line speed [Bd]") = 921600
     sim_listen: HubConfig | None = None
+    protocol: _d(Literal["framed", "nmea0183"], "what the line carries: the protocol's frames "
+                 "(drivers.serial_framing), or NMEA 0183 sentences (the ship's INS: $PASHR, "
+                 "drivers.protocol.nmea0183) [framed | nmea0183]") = "framed"
 
 
 class ZenohConfig(_Base, kw_only=True):
@@ -720,7 +723,8 @@ class HilConfig(_Base, kw_only=True):
     """A complete set-up: the turret, the daemon's bus and loop, the simulator, a profile.
 
     ``device_links`` puts a device on a serial link instead of the CAN bus:
-    ``{"az.gyro" = "gyro_line"}`` with ``[serial.gyro_line]``. Drivers stay on CAN.
+    ``{"az.gyro" = "gyro_line"}`` with ``[serial.gyro_line]``, or the ship's INS as NMEA 0183
+    (``{ins = "ins_line"}`` with ``[serial.ins_line] protocol = "nmea0183"``). Drivers stay on CAN.
     """
 
     turret: _d(str | TurretConfig, "a turret preset by name, a TOML file (relative to this one), or "
@@ -728,7 +732,7 @@ class HilConfig(_Base, kw_only=True):
     bus: BusConfig = BusConfig()
     serial: dict[str, SerialLinkConfig] = {}
     device_links: _d(dict[str, str], "devices on a serial link instead of CAN [table: <axis>.encoder "
-                                     "or <axis>.gyro = link name]") = {}
+                                     "or <axis>.gyro = a framed link's name; ins = an nmea0183 link's]") = {}
     loop: LoopConfig = LoopConfig()
     sim: SimConfig = SimConfig()
     profile: ProfileConfig = ProfileConfig()

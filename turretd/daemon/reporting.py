@@ -57,7 +57,8 @@ def status_line(d) -> str:
 
 def status(d) -> dict:
     return {"turret": d.turret.name, "axes": {ax.name: axis_status(ax) for ax in d.axes}, "t_s": d.t_now,
-            "los": d.sight.status(),
+            "los": {**d.sight.status(), **({"ins_link": d.ins_link.health.as_dict()}
+                                           if getattr(d, "ins_link", None) is not None else {})},
             "loop": {"rate_hz": d.cfg.loop.rate_hz, "cycles": d.cycles, "missed_cycles": d.missed_cycles,
                      "lateness_us": d.last_lateness_ns / 1e3, "compute_us": d.last_compute_ns / 1e3,
                      "unknown_frames": d.router.unknown}}

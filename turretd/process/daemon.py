@@ -69,11 +69,13 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
     port, proc = start_telemetry(cfg, len(cfg.turret.axes))  # before any thread of ours
     transport = transport or open_bus(cfg.bus)
     extra = open_serial_links(cfg)
+    ins_line = open_ins_line(cfg)
     for t in [transport, *extra.values()]:
         if not lockstep:
             t.helper_priority = cfg.loop.helper_priority
     trace_s = (cfg.profile.duration_s if cfg.profile.moves else 10.0) + 3.0
-    daemon = Daemon(cfg, transport, extra_transports=list(extra.values()), port=port, trace_s=trace_s)
+    daemon = Daemon(cfg, transport, extra_transports=list(extra.values()), port=port, trace_s=trace_s,
+                    ins_line=ins_line)
     rt = None
     wall = 0.0
     try:
@@ -135,10 +137,22 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
 
 
 def open_serial_links(cfg: HilConfig) -> dict:
-    """The serial transports that some devices are on (``device_links``), opened."""
+    """The serial transports that some devices are on (``device_links``), opened: the framed
+    lines (the INS's NMEA 0183 line is opened by :func:`open_ins_line`)."""
     from drivers.transports.serial_link import SerialTransport
     used = set(cfg.device_links.values())
-    return {name: SerialTransport(link.url, link.baudrate) for name, link in cfg.serial.items() if name in used}
+    return {name: SerialTransport(link.url, link.baudrate) for name, link in cfg.serial.items()
+            if name in used and link.protocol == "framed"}
+
+
+def open_ins_line(cfg: HilConfig):
+    """The INS's NMEA 0183 line (``device_links.ins``), opened; None when the INS is on CAN."""
+    name = cfg.device_links.get("ins")
+    if name is None:
+        return None
+    from drivers.transports.nmea_line import NmeaLine
+    link = cfg.serial[name]
+    return NmeaLine(link.url, link.baudrate)
 
 
 def _reset_scheduler() -> None:
