@@ -268,8 +268,10 @@ class TurretDevices:
 class Nmea0183Health(LinkHealth):
     """:class:`~drivers.devices.LinkHealth` of an NMEA 0183 INS line: ``frames`` counts the
     ``$PASHR`` samples accepted, ``crc_errors`` sentences with a missing or wrong checksum,
-    ``length_errors`` lines longer than a sentence can be, ``repeats`` samples with the time
-    stamp of the last one (the sentences carry no counter)."""
+    ``length_errors`` lines longer than a sentence can be; the sentences carry no counter, so
+    their time stamps count: ``repeats`` samples with the last one's, ``late`` older ones
+    (dropped), ``counter_gaps`` / ``gap_events`` samples missing between two received, at
+    the smallest interval seen."""
 
     syntax: int = 0      # lines that are no NMEA sentence
     unknown: int = 0     # sentences of other kinds: passed over
@@ -298,6 +300,7 @@ class Nmea0183InsLink:
         self.event = threading.Event()
         self._buf = bytearray()
         self._last_time: float | None = None
+        self._step: float | None = None     # the smallest interval between time stamps seen: the INS's
 
     def feed(self, data: bytes, received_s: float) -> None:
         buf = self._buf
@@ -339,10 +342,23 @@ class Nmea0183InsLink:
         if not s.imu_ok:
             h.imu_failed += 1
             return
-        if s.time_of_day_s is not None and s.time_of_day_s == self._last_time:
-            h.repeats += 1
-            return
-        self._last_time = s.time_of_day_s
+        t, last = s.time_of_day_s, self._last_time
+        if t is not None and last is not None:
+            dt = t - last
+            if dt < -43200.0:       # past midnight UTC
+                dt += 86400.0
+            if dt == 0.0:
+                h.repeats += 1
+                return
+            if dt < 0.0:            # older than the last one: out of order
+                h.late += 1
+                return
+            step = self._step
+            if step is not None and dt > 1.5 * step:   # the time stamps are the only counter
+                h.counter_gaps += max(1, round(dt / step) - 1)
+                h.gap_events += 1
+            self._step = dt if step is None or dt < step else step
+        self._last_time = t
         h.frames += 1
         self.latest = _new(InsReading, (s.roll_rad, s.pitch_rad, s.yaw_rad, None, None, None, received_s, None))
         self.event.set()

@@ -82,6 +82,9 @@ def test_the_link_assembles_lines_across_reads_and_counts_what_it_drops():
     assert h.length_errors == 1
     link.feed(good[2], 5.0)
     assert h.frames == 3 and link.latest.received_s == 5.0
+    # the time stamps are the counter: 10 ms apart so far; three missing, then one out of order
+    link.feed(N.pashr(100.06, 0.0, 0.0, 1.0) + N.pashr(100.055, 0.0, 0.0, 1.0), 6.0)
+    assert (h.counter_gaps, h.gap_events, h.late, h.frames) == (3, 1, 1, 4)
 
 
 def test_the_configuration_checks_the_line_and_its_device(tmp_path):

@@ -1,7 +1,7 @@
 """The fault campaign's line-of-sight part: faults of the ship's INS while the turret
 stabilises on a rolling deck, and of the video tracker while it tracks the weaving boat, in
 the co-simulation (simulated time, the INS's NMEA 2000 frames and the tracker's frames on
-the in-memory bus).
+the in-memory bus; the NMEA 0183 INS's ``$PASHR`` lines on a memory serial line).
 
 A tracker fault is no axis fault either: a tracker fallen silent (or dead, or stuck on no
 target) ends the track once the estimator has coasted ``tracking.max_coast_s`` without
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import msgspec
 
-from turretd.config.schema import HilConfig, InjectionConfig, ShipConfig
+from turretd.config.schema import HilConfig, InjectionConfig, SerialLinkConfig, ShipConfig
 from turretd.control.frames import angle_between, bearing_elevation
 from turretd.daemon import commands as C
 from turretd.harness.cosim import CoSim
@@ -42,6 +42,7 @@ class LosScenario:
     injection: dict
     expect: str      # "fallback": joint hold, no axis fault; "counted": ridden through
     mode: str = "stabilise"   # or "track": the weaving boat, the tracker on it
+    ins: str = "nmea2000"     # or "nmea0183": the INS's $PASHR lines on a serial line
 
 
 def los_scenarios() -> list[LosScenario]:
@@ -55,6 +56,15 @@ def los_scenarios() -> list[LosScenario]:
         S("INS loses a burst of 3 frames", {"kind": "burst", "device": "ins", "frames": 3}, "counted"),
         S("INS frames of 4 bytes for 50 ms", {"kind": "corrupt_length", "device": "ins", "duration_s": 0.05},
           "counted"),
+        S("INS (NMEA 0183) silent", {"kind": "silence", "device": "ins"}, "fallback", ins="nmea0183"),
+        S("INS (NMEA 0183) freezes 300 ms", {"kind": "freeze", "device": "ins", "duration_s": 0.3}, "fallback",
+          ins="nmea0183"),
+        S("INS (NMEA 0183) loses a burst of 3 lines", {"kind": "burst", "device": "ins", "frames": 3}, "counted",
+          ins="nmea0183"),
+        S("INS (NMEA 0183) lines cut to 4 bytes for 50 ms", {"kind": "corrupt_length", "device": "ins",
+                                                            "duration_s": 0.05}, "counted", ins="nmea0183"),
+        S("INS (NMEA 0183) lines 150 ms late", {"kind": "delay", "device": "ins", "delay_s": 0.15,
+                                               "duration_s": 0.5}, "fallback", ins="nmea0183"),
         S("tracker silent", {"kind": "silence", "device": "tracker"}, "fallback", "track"),
         S("tracker dies", {"kind": "death", "device": "tracker"}, "fallback", "track"),
         S("tracker loses a burst of 4 frames", {"kind": "burst", "device": "tracker", "frames": 4}, "counted",
@@ -64,11 +74,16 @@ def los_scenarios() -> list[LosScenario]:
     ]
 
 
-def _config(base: HilConfig, mode: str) -> HilConfig:
+def _config(base: HilConfig, mode: str, ins: str = "nmea2000") -> HilConfig:
     turret = msgspec.structs.replace(base.turret, ship=SEA)
     sim = msgspec.structs.replace(base.sim, ins=True, faults=[], hub=None,
                                   target="weave" if mode == "track" else "none")
-    return msgspec.structs.replace(base, turret=turret, sim=sim)
+    cfg = msgspec.structs.replace(base, turret=turret, sim=sim)
+    if ins == "nmea0183":   # the co-simulation's memory line (turretd.harness.cosim.MemoryLine)
+        line = SerialLinkConfig(url="memory://", baudrate=115200, protocol="nmea0183")
+        cfg = msgspec.structs.replace(cfg, serial={**cfg.serial, "ins_line": line},
+                                      device_links={**cfg.device_links, "ins": "ins_line"})
+    return cfg
 
 
 def _engage_track(cs: CoSim) -> dict:
@@ -91,14 +106,14 @@ def _engage_track(cs: CoSim) -> dict:
 
 
 def run_los_scenario(base: HilConfig, sc: LosScenario) -> dict:
-    cfg = _config(base, sc.mode)
+    cfg = _config(base, sc.mode, sc.ins)
     cs = CoSim(cfg, trace_s=0.1)
     d = cs.daemon
     for name in ("az", "el"):
         d.handle(C.Enable(axis=name))
     cs.run(SETTLE_S)
     reply = _engage_track(cs) if sc.mode == "track" else d.handle(C.Stabilise())
-    out = {"fault": sc.name, "expected": sc.expect, "mode": sc.mode, "engaged": bool(reply.get("ok"))}
+    out = {"fault": sc.name, "expected": sc.expect, "mode": sc.mode, "ins": sc.ins, "engaged": bool(reply.get("ok"))}
     if not reply.get("ok"):
         out.update(ok=False, why=reply.get("reason"))
         return out
@@ -138,7 +153,8 @@ def run_los_scenario(base: HilConfig, sc: LosScenario) -> dict:
         out["ok"] = (axes_ok and t_fallback is not None
                      and floor_ms <= out["fallback_ms"] <= bound_ms + 1e-6)
     else:
-        counted = sum(v for k, v in health.items() if k not in ("frames", "rate_frames") and isinstance(v, int))
+        counted = sum(v for k, v in health.items()
+                      if k not in ("frames", "rate_frames", "headings") and isinstance(v, int))
         out["ok"] = axes_ok and t_fallback is None and counted > 0
     return out
 

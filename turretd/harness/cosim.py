@@ -11,17 +11,44 @@ from turretd.config.schema import HilConfig
 from turretd.daemon.loop import Daemon
 
 
+class MemoryLine:
+    """A serial line of text in memory (the INS's NMEA 0183 line, ``device_links.ins``): the
+    simulator's end ``send(frame_id, data)`` (the id ignored, as a raw serial endpoint does),
+    the daemon's end ``drain(link, now)`` as :class:`~drivers.transports.nmea_line.NmeaLine`'s."""
+
+    name = "nmea0183:memory"
+    lost = None
+
+    def __init__(self):
+        self._buf = bytearray()
+        self.sent = 0
+
+    def send(self, frame_id: int, data: bytes) -> bool:
+        self._buf += data
+        self.sent += 1
+        return True
+
+    def drain(self, link, now: float) -> None:
+        if self._buf:
+            data, self._buf = bytes(self._buf), bytearray()
+            link.feed(data, now)
+
+
 class CoSim:
     def __init__(self, cfg: HilConfig, port=None, trace_s: float = 1.0):
-        """Devices up, heard and armed by the daemon (a few ticks); every axis idle."""
+        """Devices up, heard and armed by the daemon (a few ticks); every axis idle. An INS on
+        an NMEA 0183 line (``device_links.ins``) talks over a :class:`MemoryLine`."""
         self.cfg = cfg
         self.period = cfg.turret.period_s
         self.k = 0
         self.t = 0.0
         self._sim_end, self._host_end = memory_pair()
-        self.sim = SimulatedTurret(cfg.turret, cfg.sim, self._sim_end, lockstep=True, clock=self.clock)
+        self.ins_line = MemoryLine() if "ins" in cfg.device_links else None
+        links = {(None, "ins"): self.ins_line} if self.ins_line is not None else None
+        self.sim = SimulatedTurret(cfg.turret, cfg.sim, self._sim_end, lockstep=True, clock=self.clock, links=links)
         self._sim_end.start(self.sim.on_frame)
-        self.daemon = Daemon(cfg, self._host_end, clock=self.clock, port=port, trace_s=trace_s)
+        self.daemon = Daemon(cfg, self._host_end, clock=self.clock, port=port, trace_s=trace_s,
+                             ins_line=self.ins_line)
         self.daemon.start()
         self.sim.tick(0, 0.0)
         self._host_end.pump(0.0)
