@@ -225,3 +225,27 @@ def test_identify_and_tune_through_the_daemon(bench):
             daemon.wait(timeout=20)
         except subprocess.TimeoutExpired:
             os.killpg(daemon.pid, signal.SIGKILL)
+
+
+def test_a_client_that_is_not_ours_finds_and_decodes_the_telemetry(bench):
+    """Issue 13's self-describing samples: a script on the plain eclipse-zenoh API (no turretd)
+    finds the turret, lists the payload kinds, reads each state sample's encoding
+    (``application/json;turret/<name>/schema/axis_state``), fetches that schema and decodes."""
+    daemon = bench["start"]()
+    try:
+        assert bench["wait_for"]("READY=1"), daemon.stderr.read() if daemon.poll() is not None else "no READY"
+        script = os.path.join(os.path.dirname(__file__), "generic_zenoh_client.py")
+        r = subprocess.run([sys.executable, script, bench["ep"]], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        out = json.loads(r.stdout)
+        assert out["turrets"] == ["geared-50kg"] and not out["turretd_imported"]
+        assert {"axis_state", "event", "los_state", "timing_summary", "command"} <= set(out["kinds"])
+        assert out["encodings"] == ["application/json;turret/geared-50kg/schema/axis_state"]
+        assert out["samples"] > 500 and out["decoded"] == out["samples"] and out["missing_required"] == []
+        assert out["axes"] == ["az", "el"]
+    finally:
+        daemon.send_signal(signal.SIGTERM)
+        try:
+            daemon.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(daemon.pid, signal.SIGKILL)

@@ -12,6 +12,14 @@ Key expressions (``<name>`` is the turret's name unless ``zenoh.name`` says othe
 ``turret/<name>/schema/<kind>``    queryable: the JSON schema of each payload kind
 =================================  ===========================================================
 
+Every sample is self-describing: its Zenoh encoding is ``application/json`` with, as its
+schema, the key where the schema is served (``application/json;turret/<name>/schema/axis_state``;
+``timing_summary``, ``event``, ``los_state``); replies are ``application/json``. A client that
+is not ours finds the turrets by ``turret/*/alive``, the kinds by ``turret/<name>/schema/*``
+(kinds: ``axis_state``, ``timing_summary``, ``event``, ``los_state``, ``command`` — the
+requests — and ``command_log``), and decodes with any JSON library
+(``tests/test_service_e2e.py`` does it with the plain eclipse-zenoh API).
+
 It runs in its own process, fed by the loop through rings and a pipe
 (:mod:`turretd.telemetry.port`); it ignores SIGINT and SIGTERM and stops when the daemon
 tells it to, or when the daemon's end of the pipe closes, after closing the recording.
@@ -67,6 +75,8 @@ def zenoh_config(listen: list[str], connect: list[str], mode: str = "peer", user
 
 
 READ_ONLY_VERBS = ("status", "faults", "config")
+SCHEMA_KINDS = ("axis_state", "timing_summary", "event", "los_state", "loop_timing", "config", "command",
+                "command_log")   # served on turret/<name>/schema/<kind>
 COALESCED_VERBS = frozenset(READ_ONLY_VERBS)   # waiting together: one loop request
 
 
@@ -250,11 +260,17 @@ class TelemetryService:
         self.session = zenoh.open(zenoh_config(z.listen, z.connect, access=z.access, extra=z.extra))
         s = self.session
         drop = zenoh.CongestionControl.DROP
-        self.pub_state = {a: s.declare_publisher(f"{self.prefix}/{a}/state", congestion_control=drop)
-                          for a in self.axes}
-        self.pub_timing = s.declare_publisher(f"{self.prefix}/timing", congestion_control=drop)
-        self.pub_events = s.declare_publisher(f"{self.prefix}/events", congestion_control=zenoh.CongestionControl.BLOCK)
-        self.pub_los = s.declare_publisher(f"{self.prefix}/los", congestion_control=drop)
+
+        def enc(kind: str):   # self-describing: JSON, and where its schema is (the schema queryable)
+            return zenoh.Encoding.APPLICATION_JSON.with_schema(f"{self.prefix}/schema/{kind}")
+        self.pub_state = {a: s.declare_publisher(f"{self.prefix}/{a}/state", congestion_control=drop,
+                                                 encoding=enc("axis_state")) for a in self.axes}
+        self.pub_timing = s.declare_publisher(f"{self.prefix}/timing", congestion_control=drop,
+                                              encoding=enc("timing_summary"))
+        self.pub_events = s.declare_publisher(f"{self.prefix}/events", congestion_control=zenoh.CongestionControl.BLOCK,
+                                              encoding=enc("event"))
+        self.pub_los = s.declare_publisher(f"{self.prefix}/los", congestion_control=drop, encoding=enc("los_state"))
+        self._json = zenoh.Encoding.APPLICATION_JSON
         self.q_cmd = s.declare_queryable(f"{self.prefix}/cmd/*", self._on_query)
         self.q_schema = s.declare_queryable(f"{self.prefix}/schema/*", self._on_schema)
         self.token = s.liveliness().declare_token(f"{self.prefix}/alive")
@@ -262,15 +278,16 @@ class TelemetryService:
     def _on_schema(self, query) -> None:
         """``schema/command``: the requests, with every field's range; ``schema/command_log``
         (and the recording's ``command`` channel): a request with its reply; the others: the
-        telemetry records."""
+        telemetry records. ``schema/*``: every kind, each reply on its own key."""
         kind = str(query.key_expr).rsplit("/", 1)[-1]
-        try:
-            schema = (C.request_schema() if kind == "command" else
-                      json_schema("command" if kind == "command_log" else kind))
-            body = json.dumps(schema).encode()
-        except KeyError:
-            body = json.dumps(C.refuse(f"no schema {kind!r}")).encode()
-        query.reply(query.key_expr, body)
+        for k in (SCHEMA_KINDS if kind in ("*", "**") else (kind,)):
+            try:
+                schema = (C.request_schema() if k == "command" else
+                          json_schema("command" if k == "command_log" else k))
+                body = json.dumps(schema).encode()
+            except KeyError:
+                body = json.dumps(C.refuse(f"no schema {k!r}; kinds: {', '.join(SCHEMA_KINDS)}")).encode()
+            query.reply(f"{self.prefix}/schema/{k}", body, encoding=self._json)
 
     def _on_query(self, query) -> None:
         """Every query gets exactly one reply: the loop's, a refusal, or an internal error."""
@@ -383,7 +400,7 @@ class TelemetryService:
                                                         reply=logged))
         except Exception:  # a recording problem must not cost the client its answer
             pass
-        query.reply(query.key_expr, body)
+        query.reply(query.key_expr, body, encoding=self._json)
 
     def request(self, cmd, timeout: float = 3.0) -> dict:
         """Send a command to the loop and wait for its reply. The read-only verbs are answered
