@@ -31,7 +31,7 @@ def test_daemon_unit_has_what_the_daemon_needs():
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None,
                     reason="systemd-analyze not installed (apt-get install systemd)")
-@pytest.mark.parametrize("unit", ["turretd.service", "turretd-sim.service"])
+@pytest.mark.parametrize("unit", ["turretd.service", "turretd-sim.service", "turretd-router.service"])
 def test_systemd_analyze_verify(tmp_path, unit):
     exe = Path(sys.executable).parent / "turretd"
     text = (UNITS / unit).read_text().replace("/opt/turretd/.venv/bin/turretd", str(exe))

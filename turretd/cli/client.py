@@ -22,16 +22,17 @@ def client_options(f):
                                                   "(default: $TURRETD_USER)")(f)
     f = click.option("--password-file", type=click.Path(dir_okay=False, exists=True), default=None,
                      help="file holding the password (default: $TURRETD_PASSWORD)")(f)
-    f = click.option("--name", default=None, help="turret name (default: the one daemon that is alive)")(f)
+    f = click.option("--name", default=None, envvar="TURRETD_NAME",
+                     help="turret name (default: $TURRETD_NAME, else the one daemon that is alive)")(f)
     f = click.option("--endpoint", "endpoints", multiple=True,
                      help="daemon's Zenoh endpoint (default tcp/127.0.0.1:7447)")(f)
     return f
 
 
-def _client(endpoints, name, user=None, password_file=None):
+def _client(endpoints, name, user=None, password_file=None, discover=True):
     from ..telemetry.client import Client
     password = open(password_file).read().strip() if password_file else None
-    return Client(list(endpoints) or None, name, user=user, password=password)
+    return Client(list(endpoints) or None, name, user=user, password=password, discover=discover)
 
 
 def _emit(reply: dict, as_json: bool, text: str | None = None) -> None:
@@ -82,10 +83,52 @@ def _command(name: str, help_: str, signed_argument: bool = False):
     return deco
 
 
-@_command("status", "Print the state of every axis.")
-def status_cmd(c, as_json):
-    r = c.request("status")
-    _emit(r, as_json, status_table(r) if r.get("ok") else None)
+@click.command("status", help="Print the state of every axis (--all: of every turret alive).")
+@client_options
+@click.option("--all", "every", is_flag=True, help="every turret alive that the endpoint reaches")
+@click.option("--json", "as_json", is_flag=True, help="print the reply as JSON")
+def status_cmd(endpoints, name, user, password_file, every, as_json):
+    if every and name:
+        raise click.UsageError("--all and --name: one or the other")
+    try:
+        with _client(endpoints, name, user, password_file, discover=not every) as c:
+            if not every:
+                r = c.request("status")
+                _emit(r, as_json, status_table(r) if r.get("ok") else None)
+                return
+            names = c.turrets()
+            if not names:
+                raise TurretdError(f"no turretd daemon is alive at {', '.join(c.endpoints)}")
+            replies = {n: c.request_to(n, "status") for n in names}
+    except TurretdError as err:
+        click.echo(f"turretd: error: {err}", err=True)
+        sys.exit(2)
+    ok = all(r.get("ok") for r in replies.values())
+    if as_json:
+        click.echo(json.dumps({"ok": ok, "turrets": replies}, default=float))
+    else:
+        for n, r in replies.items():
+            click.echo(status_table(r) if r.get("ok") else f"turret {n}: refused: {r.get('reason')}")
+    if not ok:
+        sys.exit(1)
+
+
+@click.command("list", help="List the turrets alive (their liveliness) that the endpoint reaches.")
+@click.option("--endpoint", "endpoints", multiple=True, help="Zenoh endpoint (default tcp/127.0.0.1:7447)")
+@click.option("--user", default=None, help="user name where credentials are required (default: $TURRETD_USER)")
+@click.option("--password-file", type=click.Path(dir_okay=False, exists=True), default=None)
+@click.option("--json", "as_json", is_flag=True)
+def list_cmd(endpoints, user, password_file, as_json):
+    try:
+        with _client(endpoints, None, user, password_file, discover=False) as c:
+            names = c.turrets()
+    except TurretdError as err:
+        click.echo(f"turretd: error: {err}", err=True)
+        sys.exit(2)
+    if as_json:
+        click.echo(json.dumps({"ok": True, "turrets": names}))
+    else:
+        click.echo("\n".join(names) if names else "no turret alive")
 
 
 @click.option("--axis", required=True)
@@ -321,7 +364,7 @@ def _add_config_subcommands() -> None:
 _add_config_subcommands()
 
 
-COMMANDS = [config_cmd, status_cmd, enable_cmd, disable_cmd, stop_cmd, move_cmd, rate_cmd, gains_cmd, faults_cmd,
+COMMANDS = [config_cmd, status_cmd, list_cmd, enable_cmd, disable_cmd, stop_cmd, move_cmd, rate_cmd, gains_cmd, faults_cmd,
             estop_cmd, watch_cmd]
 
 

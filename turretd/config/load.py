@@ -401,30 +401,62 @@ def _check_access(cfg, base: Path, source: str):
     a = cfg.zenoh.access
     if a is None:
         return cfg
+    access = checked_access(a, base, source, "zenoh.access")
+    return msgspec.structs.replace(cfg, zenoh=msgspec.structs.replace(cfg.zenoh, access=access))
+
+
+def checked_access(a, base: Path, source: str, key: str):
+    """An AccessConfig checked (at key path ``key``), its users file's path made absolute."""
     users_path = Path(a.users_file) if Path(a.users_file).is_absolute() else base / a.users_file
     try:
         lines = users_path.read_text().splitlines()
     except OSError as err:
-        raise ConfigError("zenoh.access.users_file", f"cannot read {users_path}: {err.strerror}", source) from None
+        raise ConfigError(f"{key}.users_file", f"cannot read {users_path}: {err.strerror}", source) from None
     users = set()
     for k, line in enumerate(lines, 1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         user, sep, password = line.partition(":")
         if not sep or not user or not password:
-            raise ConfigError("zenoh.access.users_file", f"{users_path} line {k}: expected user:password", source)
+            raise ConfigError(f"{key}.users_file", f"{users_path} line {k}: expected user:password", source)
         users.add(user)
     for role in ("operators", "observers"):
         for k, name in enumerate(getattr(a, role)):
             if name not in users:
-                raise ConfigError(f"zenoh.access.{role}[{k}]", f"{name!r} is not in {users_path}", source)
+                raise ConfigError(f"{key}.{role}[{k}]", f"{name!r} is not in {users_path}", source)
     both = set(a.operators) & set(a.observers)
     if both:
-        raise ConfigError("zenoh.access.observers", f"{', '.join(sorted(both))} listed as operator too", source)
+        raise ConfigError(f"{key}.observers", f"{', '.join(sorted(both))} listed as operator too", source)
     if not (a.operators or a.cert_common_names_operators):
-        raise ConfigError("zenoh.access.operators", "nobody could command the turret: name an operator", source)
-    access = msgspec.structs.replace(a, users_file=str(users_path.resolve()))
-    return msgspec.structs.replace(cfg, zenoh=msgspec.structs.replace(cfg.zenoh, access=access))
+        raise ConfigError(f"{key}.operators", "nobody could command the turret: name an operator", source)
+    return msgspec.structs.replace(a, users_file=str(users_path.resolve()))
+
+
+def load_router(path: str | Path, listen: list[str] | None = None, connect: list[str] | None = None):
+    """A router's file (``turretd router --config``; ``listen``/``connect``: the command line's
+    instead of the file's): its endpoints loopback unless ``allow_non_loopback``, its access
+    table checked as the daemon's."""
+    from .schema import RouterConfig
+    path = Path(path)
+    src = str(path)
+    raw = parse_toml(_read(path), src)
+    if listen is not None:
+        raw["listen"] = listen
+    if connect is not None:
+        raw["connect"] = connect
+    cfg = convert(raw, RouterConfig, src)
+    if not cfg.allow_non_loopback:
+        for key in ("listen", "connect"):
+            for k, ep in enumerate(getattr(cfg, key)):
+                host = ep.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+                if not is_loopback(host):
+                    raise ConfigError(f"{key}[{k}]", f"{ep!r} is not a loopback endpoint; set allow_non_loopback = "
+                                                     f"true (with access control and TLS) to link hosts", src)
+    if not cfg.listen:
+        raise ConfigError("listen", "a router that listens nowhere serves nobody: give an endpoint", src)
+    if cfg.access is not None:
+        cfg = msgspec.structs.replace(cfg, access=checked_access(cfg.access, path.parent, src, "access"))
+    return cfg
 
 
 def with_port(cfg, port: int):

@@ -690,6 +690,20 @@ class AccessConfig(_Base, kw_only=True):
                                                "[common names]") = []
 
 
+class RouterConfig(_Base, kw_only=True):
+    """A Zenoh router for one host (``turretd router --config``): the daemons and consoles of
+    the host connect to it, it connects to the other hosts' routers. Scouting stays off:
+    every endpoint is explicit. TLS and other Zenoh settings by their key path in ``extra``."""
+
+    listen: _d(list[str], "endpoints it listens on [Zenoh endpoints]; loopback unless "
+                          "allow_non_loopback") = field(default_factory=lambda: ["tcp/127.0.0.1:7446"])
+    connect: _d(list[str], "the other hosts' routers [Zenoh endpoints]") = []
+    access: AccessConfig | None = None
+    extra: _d(dict[str, str | int | float | bool | list | dict], "more Zenoh settings by their key path "
+              "[table] (transport/link/tls/…)") = {}
+    allow_non_loopback: _d(bool, "listen or connect beyond this machine [flag]") = False
+
+
 class RecordingConfig(_Base, kw_only=True):
     """MCAP recording of every run (Foxglove opens the files as they are)."""
 

@@ -12,7 +12,7 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 class Client:
     def __init__(self, endpoints: list[str] | None = None, name: str | None = None,
-                 user: str | None = None, password: str | None = None):
+                 user: str | None = None, password: str | None = None, discover: bool = True):
         """``user``/``password``: credentials where the daemon requires them (default: the
         environment's TURRETD_USER and TURRETD_PASSWORD)."""
         import os
@@ -32,11 +32,22 @@ class Client:
             raise TurretdError(f"cannot reach a daemon at {', '.join(self.endpoints)} ({detail}); "
                                f"is `turretd run` up, and does it require credentials "
                                f"(TURRETD_USER, TURRETD_PASSWORD)?") from err
-        self.name = name or self._discover()
+        self.name = name or (self._discover() if discover else None)
+
+    def turrets(self) -> list[str]:
+        """The turrets alive (their liveliness tokens ``turret/<name>/alive``) that this session reaches."""
+        return sorted({str(r.ok.key_expr).split("/")[1] for r in self.session.liveliness().get("turret/*/alive",
+                                                                                               timeout=2.0) if r.ok})
+
+    def request_to(self, name: str, verb: str, payload: dict | None = None, timeout: float = 5.0) -> dict:
+        was, self.name = self.name, name
+        try:
+            return self.request(verb, payload, timeout)
+        finally:
+            self.name = was
 
     def _discover(self) -> str:
-        names = sorted({str(r.ok.key_expr).split("/")[1] for r in self.session.liveliness().get("turret/*/alive",
-                                                                                                timeout=2.0) if r.ok})
+        names = self.turrets()
         if not names:
             self.close()
             raise TurretdError(f"no turretd daemon is alive at {', '.join(self.endpoints)}")
