@@ -355,3 +355,25 @@ def test_the_check_fails_on_schemas_foxglove_rejects(tmp_path):
     for schema in (raw, inlined):  # the Python rules say the same
         with pytest.raises(ValueError):
             _parse_json_schema(schema, "event")
+
+
+def test_the_shipped_layout_plots_fields_that_exist():
+    """configs/foxglove/turretd.json: every panel's message path is a topic we serve (live and
+    recorded) and a field of its schema; every panel is placed in the layout."""
+    from turretd.telemetry.recording import schema_for
+    doc = json.loads((Path(__file__).parents[1] / "configs" / "foxglove" / "turretd.json").read_text())
+    panels = doc["configById"]
+    topics = {"/turret/az/state", "/turret/el/state", "/turret/loop", "/turret/los", "/turret/events"}
+    paths = [p["value"] for c in panels.values() for p in c.get("paths", [])]
+    assert len(paths) >= 15
+    for path in paths:
+        topic, _, field = path.partition(".")
+        assert topic in topics, path
+        assert field in json_schema(schema_for(topic))["properties"], path
+    for c in panels.values():
+        if "topicPath" in c:
+            assert c["topicPath"] in topics
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+    assert sorted(leaves(doc["layout"])) == sorted(panels)

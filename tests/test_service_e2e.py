@@ -12,6 +12,7 @@ import threading
 import time
 
 import pytest
+from pathlib import Path
 
 from turretd.config.load import config_dir
 from turretd.config.schema import TelemetryConfig
@@ -52,11 +53,11 @@ def bench(tmp_path):
     th.start()
     env = dict(os.environ, NOTIFY_SOCKET=str(tmp_path / "notify"), WATCHDOG_USEC="1000000")
 
-    def start_daemon():
+    def start_daemon(extra_env=None):
         return subprocess.Popen([*CLI, "run", "--config", str(cfg), "--port", str(port), "--no-profile",
                                  "--zenoh-listen", f"tcp/127.0.0.1:{zport}", "--record-dir", str(tmp_path / "rec")],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                                start_new_session=True)
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env={**env, **(extra_env or {})}, start_new_session=True)
 
     def wait_for(prefix, timeout=60):
         end = time.monotonic() + timeout
@@ -249,3 +250,59 @@ def test_a_client_that_is_not_ours_finds_and_decodes_the_telemetry(bench):
             daemon.wait(timeout=20)
         except subprocess.TimeoutExpired:
             os.killpg(daemon.pid, signal.SIGKILL)
+
+
+@pytest.mark.skipif(not (Path(__file__).parent / "js" / "node_modules" / "@foxglove" / "ws-protocol").is_dir(),
+                    reason="@foxglove/ws-protocol not installed (make test runs npm ci in tests/js)")
+def test_foxglove_live_view_with_foxgloves_own_protocol_client(bench):
+    """Issue 13's live Foxglove: the telemetry process serves the recording's channels over the
+    Foxglove WebSocket protocol (foxglove-sdk); @foxglove/ws-protocol, the client library of
+    Foxglove's app, sees them advertised with their JSON schemas, subscribes and decodes them,
+    the 1 kHz state capped at foxglove.max_rate_hz."""
+    from turretd.harness.hil_demo import free_port
+    fport = free_port()
+    daemon = bench["start"]({"TURRETD__FOXGLOVE__LISTEN": f"127.0.0.1:{fport}",
+                             "TURRETD__FOXGLOVE__MAX_RATE_HZ": "50"})
+    try:
+        assert bench["wait_for"]("READY=1"), daemon.stderr.read() if daemon.poll() is not None else "no READY"
+        ep = bench["ep"]
+        seconds = 3.0
+
+        def poke():   # events while the client listens
+            time.sleep(1.0)
+            cli("enable", "--axis", "az", "--endpoint", ep)
+        th = threading.Thread(target=poke)
+        th.start()
+        r = subprocess.run(["node", str(Path(__file__).parent / "js" / "foxglove_live.mjs"), f"ws://127.0.0.1:{fport}",
+                            str(seconds), "/turret/az/state", "/turret/events", "/turret/loop"],
+                           capture_output=True, text=True, timeout=60)
+        th.join(30)
+        assert r.returncode == 0, r.stderr
+        out = json.loads(r.stdout)
+        assert out["errors"] == [] and out["serverInfo"]["name"] == "turretd geared-50kg"
+        chans = out["channels"]
+        assert {"/turret/az/state", "/turret/el/state", "/turret/loop", "/turret/events", "/turret/commands",
+                "/turret/los"} <= set(chans)
+        st = chans["/turret/az/state"]
+        assert st["encoding"] == "json" and st["schemaEncoding"] == "jsonschema" and st["schemaName"] == "axis_state"
+        assert all(c["schemaIsJsonObject"] for c in chans.values())
+        n = out["messages"].get("/turret/az/state", 0)
+        assert 20 <= n <= 50 * seconds * 1.5, n           # decimated from 1 kHz to at most 50 Hz
+        assert out["first"]["/turret/az/state"]["axis"] == "az"
+        assert out["messages"].get("/turret/events", 0) >= 1 and out["first"]["/turret/events"]["kind"]
+        assert out["messages"].get("/turret/loop", 0) >= 20
+    finally:
+        daemon.send_signal(signal.SIGTERM)
+        try:
+            daemon.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(daemon.pid, signal.SIGKILL)
+
+
+def test_a_foxglove_listen_beyond_loopback_is_refused(tmp_path):
+    from turretd.config.load import ConfigError, load_hil
+    text = (config_dir() / "hil.toml").read_text() + '\n[foxglove]\nlisten = "10.0.0.5:8765"\n'
+    p = tmp_path / "hil.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match="foxglove.listen.*not a loopback"):
+        load_hil(p)

@@ -264,6 +264,15 @@ def check_loopback(cfg, source: str | None) -> None:
     ``allow_non_loopback``: the simulator's hub and injection endpoint, its serial ends, the
     daemon's remote CAN channel, its Zenoh endpoints. The one place this is checked."""
     from urllib.parse import urlparse
+    fox = cfg.foxglove.listen
+    if fox is not None:
+        host, sep, port = fox.rpartition(":")
+        if not sep or not port.isdigit() or not 0 < int(port) < 65536:
+            raise ConfigError("foxglove.listen", f"{fox!r}: expected host:port", source)
+        if not (cfg.allow_non_loopback or cfg.foxglove.allow_non_loopback) and not is_loopback(host.strip("[]")):
+            raise ConfigError("foxglove.listen", f"{host!r} is not a loopback address; set "
+                                                 f"foxglove.allow_non_loopback = true to serve beyond this machine",
+                              source)
     if cfg.allow_non_loopback:
         return
     hint = "set allow_non_loopback = true to serve beyond this machine"

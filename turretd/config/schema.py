@@ -733,6 +733,19 @@ class TelemetryConfig(_Base, kw_only=True):
         "(root), and without it the process says so and runs at 0")) = 0
 
 
+class FoxgloveConfig(_Base, kw_only=True):
+    """Live view in Foxglove: the recording's channels and JSON schemas, served by the telemetry
+    process through foxglove-sdk's WebSocket server (Foxglove: open connection, Foxglove
+    WebSocket, ``ws://127.0.0.1:8765``)."""
+
+    listen: _d(str | None, "host:port of the WebSocket server; loopback unless allow_non_loopback; "
+                           "none = off [host:port]") = None
+    max_rate_hz: _f(gt=0, hi=10_000, desc="messages per second per channel at most (the 1 kHz state "
+                                         "decimated; events and commands all): a viewer never needs "
+                                         "the loop's rate and a slow one never backs the process up [Hz]") = 100.0
+    allow_non_loopback: _d(bool, "serve beyond this machine [flag]") = False
+
+
 class HilConfig(_Base, kw_only=True):
     """A complete set-up: the turret, the daemon's bus and loop, the simulator, a profile.
 
@@ -753,5 +766,6 @@ class HilConfig(_Base, kw_only=True):
     zenoh: ZenohConfig = ZenohConfig()
     recording: RecordingConfig = RecordingConfig()
     telemetry: TelemetryConfig = TelemetryConfig()
+    foxglove: FoxgloveConfig = FoxgloveConfig()
     allow_non_loopback: _d(bool, "allow endpoints, hubs and buses beyond this machine [flag]; "
                                  "without it every address must be loopback") = False

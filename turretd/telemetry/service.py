@@ -240,6 +240,7 @@ class TelemetryService:
                                   on_stop=self._recording_stopped)
                          if cfg.recording.enabled else None)
         self.session = None
+        self.live = None              # the Foxglove live view (telemetry.live_view), where [foxglove] listen
         self._t0_wall = time.time()
         self._enc = msgspec.json.Encoder()
         self._window: list = []       # the cycles of the timing summary being gathered
@@ -573,9 +574,16 @@ class TelemetryService:
                 self.recorder.write("/turret/can", RawFrames(t_s=batch[0].t_s, frames=batch), now_ns)
 
     def _record(self, topic: str, message) -> None:
+        now_ns = time.time_ns()
         if self.recorder is not None:
             with self._lock:
-                self.recorder.write(topic, message, time.time_ns())
+                self.recorder.write(topic, message, now_ns)
+        live = self.live
+        if live is not None:
+            try:
+                live.log(topic, message if isinstance(message, bytes) else msgspec.json.encode(message), now_ns)
+            except Exception:   # the live view must never cost the recording or the API
+                pass
 
     # -- main ----------------------------------------------------------------------------
     def run(self) -> None:
@@ -586,6 +594,16 @@ class TelemetryService:
             self.conn.send(("failed", f"Zenoh: {str(err).split(' at /')[0]}"))
             self.close()
             return
+        fox = self.cfg.foxglove
+        if fox.listen is not None:
+            from .live_view import LiveView
+            host, _, port = fox.listen.rpartition(":")
+            try:
+                self.live = LiveView(host.strip("[]"), int(port), self.name, self.axes, fox.max_rate_hz)
+            except Exception as err:
+                self.conn.send(("failed", f"Foxglove live view on {fox.listen}: {str(err).split(' at /')[0]}"))
+                self.close()
+                return
         self.conn.send(("ready",))  # the daemon reports READY to systemd only after this
         threading.Thread(target=self._pipe_reader, name="telemetry-pipe", daemon=True).start()
         next_summary = time.monotonic() + 0.1
@@ -618,6 +636,14 @@ class TelemetryService:
             timing, states = unflatten(rec, self.axes, self.kinds)
             self._window.append(timing)
             encoded = [enc.encode(st) for st in states]   # once, for Zenoh and the recording
+            live = self.live
+            if live is not None:
+                try:
+                    for st, data in zip(states, encoded):
+                        live.log(f"/turret/{st.axis}/state", data, now_ns)
+                    live.log("/turret/loop", enc.encode(timing), now_ns)
+                except Exception:   # the live view must never cost the recording or the API
+                    pass
             for st, data in zip(states, encoded):
                 if publish:
                     self.pub_state[st.axis].put(data)
@@ -667,6 +693,9 @@ class TelemetryService:
                     f"cycles and {frames} raw frames not recorded"))
 
     def close(self) -> None:
+        if self.live is not None:
+            self.live.close()
+            self.live = None
         if self.recorder is not None:
             with self._lock:
                 self.recorder.close()
