@@ -294,6 +294,8 @@ def test_config_is_defined_once_and_used_by_every_command_that_loads_one():
             if "--config" in getattr(p, "opts", ()):
                 users[" ".join(name)] = p
     assert {"sim", "run", "inject", "demo", "soak", "campaign", "config check"} <= set(users)
+    router = users.pop("router")   # a router's own file (turretd.config.load.load_router), not a daemon's
+    assert router.name == "config_path"
     for name, p in users.items():
         assert p.name == "config_path" and p.callback.__qualname__.startswith("config_option"), name
     res = CliRunner().invoke(cli, ["config", "check", "--config", str(config_dir() / "turret.toml")])
