@@ -332,6 +332,7 @@ def _service(request):
     svc = object.__new__(TelemetryService)
     svc.recorder, svc._t0_wall, svc._lock, svc._collectors = None, 0.0, threading.Lock(), []
     svc._steps = threading.BoundedSemaphore(2)
+    svc._json, svc.live = None, None   # Zenoh not open, no live view
     svc.request = request
     return svc
 

@@ -241,6 +241,7 @@ class TelemetryService:
                          if cfg.recording.enabled else None)
         self.session = None
         self.live = None              # the Foxglove live view (telemetry.live_view), where [foxglove] listen
+        self._json = None             # zenoh's application/json, once Zenoh is open
         self._t0_wall = time.time()
         self._enc = msgspec.json.Encoder()
         self._window: list = []       # the cycles of the timing summary being gathered
@@ -288,7 +289,13 @@ class TelemetryService:
                 body = json.dumps(schema).encode()
             except KeyError:
                 body = json.dumps(C.refuse(f"no schema {k!r}; kinds: {', '.join(SCHEMA_KINDS)}")).encode()
-            query.reply(f"{self.prefix}/schema/{k}", body, encoding=self._json)
+            self._reply(query, f"{self.prefix}/schema/{k}", body)
+
+    def _reply(self, query, key, body: bytes) -> None:
+        if self._json is None:
+            query.reply(key, body)
+        else:
+            query.reply(key, body, encoding=self._json)
 
     def _on_query(self, query) -> None:
         """Every query gets exactly one reply: the loop's, a refusal, or an internal error."""
@@ -401,7 +408,7 @@ class TelemetryService:
                                                         reply=logged))
         except Exception:  # a recording problem must not cost the client its answer
             pass
-        query.reply(query.key_expr, body, encoding=self._json)
+        self._reply(query, query.key_expr, body)
 
     def request(self, cmd, timeout: float = 3.0) -> dict:
         """Send a command to the loop and wait for its reply. The read-only verbs are answered
