@@ -285,6 +285,11 @@ class Nmea0183Health(LinkHealth):
                 "not_true": self.not_true, "imu_failed": self.imu_failed, "headings": self.headings}
 
 
+CLOCK_STEP_S = 1.0       # an NMEA 0183 time stamp this far from the last one: the INS's clock stepped
+LINES_PER_FEED = 8       # lines parsed per read (per control cycle): 8 kHz of sentences at 1 kHz
+BACKLOG_MAX = 8192       # bytes waiting for a line end at most
+
+
 class Nmea0183InsLink:
     """The ship's INS as NMEA 0183 sentences on a serial line (:mod:`drivers.protocol.nmea0183`):
     bytes in (:meth:`feed`, from :class:`~drivers.transports.nmea_line.NmeaLine`), one
@@ -295,6 +300,7 @@ class Nmea0183InsLink:
     characters is cut and counted."""
 
     def __init__(self):
+        nmea0183.load()   # pynmea2 imported here, not on the first line in the control loop
         self.latest: InsReading | None = None
         self.health = Nmea0183Health()
         self.event = threading.Event()
@@ -303,9 +309,16 @@ class Nmea0183InsLink:
         self._step: float | None = None     # the smallest interval between time stamps seen: the INS's
 
     def feed(self, data: bytes, received_s: float) -> None:
+        """The bytes read; at most :data:`LINES_PER_FEED` lines parsed a call (the loop's
+        thread parses them), the rest wait for the next; a backlog beyond
+        :data:`BACKLOG_MAX` bytes (a flood) is dropped and counted."""
         buf = self._buf
         buf += data
-        while True:
+        if len(buf) > BACKLOG_MAX:
+            self.health.length_errors += 1
+            del buf[:]
+            return
+        for _ in range(LINES_PER_FEED):
             end = buf.find(b"\n")
             if end < 0:
                 if len(buf) > nmea0183.MAX_LINE:
@@ -350,14 +363,18 @@ class Nmea0183InsLink:
             if dt == 0.0:
                 h.repeats += 1
                 return
-            if dt < 0.0:            # older than the last one: out of order
+            if -CLOCK_STEP_S < dt < 0.0:   # older than the last one: out of order
                 h.late += 1
                 return
             step = self._step
-            if step is not None and dt > 1.5 * step:   # the time stamps are the only counter
-                h.counter_gaps += max(1, round(dt / step) - 1)
+            if abs(dt) >= CLOCK_STEP_S:   # the INS's clock stepped (a reboot, a GPS fix): start again
                 h.gap_events += 1
-            self._step = dt if step is None or dt < step else step
+                self._step = None
+            else:
+                if step is not None and dt > 1.5 * step:   # the time stamps are the only counter
+                    h.counter_gaps += max(1, round(dt / step) - 1)
+                    h.gap_events += 1
+                self._step = dt if step is None or dt < step else step
         self._last_time = t
         h.frames += 1
         self.latest = _new(InsReading, (s.roll_rad, s.pitch_rad, s.yaw_rad, None, None, None, received_s, None))

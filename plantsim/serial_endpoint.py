@@ -54,7 +54,14 @@ class SerialEndpoint:
                 self.dropped += 1
                 return False
             try:
-                peer.sendall(data if self.raw else encode_frame(frame_id, data))
+                if self.raw:   # a text line: never block the tick on a reader that stopped reading
+                    if peer.send(data, socket.MSG_DONTWAIT) != len(data):
+                        self.dropped += 1   # cut: the reader counts the broken line
+                else:
+                    peer.sendall(encode_frame(frame_id, data))
+            except BlockingIOError:
+                self.dropped += 1
+                return False
             except OSError:
                 self._peer = None
                 self.dropped += 1

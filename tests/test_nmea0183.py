@@ -175,3 +175,24 @@ def test_the_daemon_takes_its_ins_from_the_simulators_nmea_line(tmp_path):
             except subprocess.TimeoutExpired:
                 os.killpg(daemon.pid, signal.SIGKILL)
         stop_process(sim)
+
+
+def test_a_leap_second_a_clock_step_and_a_flood_are_counted_not_raised():
+    """A valid sentence pynmea2 leaves half-parsed (the leap second 23:59:60) is a syntax
+    error, not an exception into the loop; an INS clock that steps back (a reboot) is taken
+    up, not a lock-out of every later sample; a flood of lines is parsed a few per read."""
+    link = Nmea0183InsLink()
+    link.feed(_body("PASHR,235960.000,10.0,T,0.1,0.1,0.0,0.1,0.1,0.1,1,1"), 1.0)
+    assert link.health.syntax == 1 and link.latest is None
+    for k in range(3):
+        link.feed(N.pashr(5000.0 + 0.01 * k, 0.0, 0.0, 1.0), 2.0 + k)
+    for k in range(3):   # rebooted: its clock starts again near 0
+        link.feed(N.pashr(10.0 + 0.01 * k, 0.0, 0.0, 1.0), 6.0 + k)
+    assert link.health.frames == 6 and link.health.late == 0 and link.latest.received_s == 8.0
+    link.feed(b"$\r\n" * 100, 9.0)
+    assert link.health.syntax == 1 + N_LINES
+    link.feed(b"", 10.0)   # the rest of the flood on the next reads
+    assert link.health.syntax == 1 + 2 * N_LINES
+
+
+N_LINES = __import__("drivers.aux_links", fromlist=["LINES_PER_FEED"]).LINES_PER_FEED

@@ -87,6 +87,9 @@ def test_two_turrets_through_one_router(tmp_path):
         env_default = subprocess.run([*CLI, "status", "--endpoint", ep, "--json"], capture_output=True, text=True,
                                      timeout=60, env={**os.environ, "TURRETD_NAME": "t2"})
         assert json.loads(env_default.stdout)["axes"]["az"]["state"] == "enabled"
+        env_all = subprocess.run([*CLI, "status", "--all", "--endpoint", ep, "--json"], capture_output=True, text=True,
+                                 timeout=60, env={**os.environ, "TURRETD_NAME": "t2"})   # the default, not a choice
+        assert env_all.returncode == 0 and set(json.loads(env_all.stdout)["turrets"]) == {"t1", "t2"}, env_all.stderr
         t1 = json.loads(_cli("status", "--name", "t1", "--endpoint", ep, "--json").stdout)
         assert t1["axes"]["az"]["state"] == "idle"      # the command went to t2 only
         several = _cli("status", "--endpoint", ep)

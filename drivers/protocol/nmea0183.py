@@ -104,6 +104,11 @@ def _angle(value, name: str, lo: float, hi: float) -> float:
     return v * _DEG
 
 
+def load() -> None:
+    """Import pynmea2 now (a link does at its construction, not in the control loop)."""
+    import pynmea2  # noqa: F401
+
+
 def parse(line: bytes | str) -> Attitude | Heading:
     """One sentence (with or without its CR LF) in SI; :class:`SentenceError` otherwise."""
     import pynmea2
@@ -135,8 +140,8 @@ def parse(line: bytes | str) -> Attitude | Heading:
             if (msg.hdg_true or "").upper() != "T":
                 raise SentenceError("not_true", f"heading reference {msg.hdg_true!r}, not T (true)")
             return Heading(_angle(msg.heading, "heading", 0.0, 360.0) % (2 * math.pi))
-    except (ValueError, TypeError) as err:
-        if isinstance(err, SentenceError):
-            raise
-        raise SentenceError("syntax", str(err)[:80]) from None
+    except SentenceError:
+        raise
+    except Exception as err:   # a field pynmea2 left as text (a leap second's 235960): no sentence of ours
+        raise SentenceError("syntax", f"{type(err).__name__}: {str(err)[:60]}") from None
     raise SentenceError("unknown", f"sentence {kind} ({line[:12]!r}) is not taken")

@@ -18,7 +18,7 @@ import serial
 
 from turretd.errors import TurretdError
 
-READ_MAX = 4096     # bytes a cycle: 30 sentences of PASHR, far beyond 200 Hz at 1 kHz
+READ_MAX = 1024     # bytes a cycle: 13 sentences of PASHR, far beyond 200 Hz at 1 kHz
 
 
 class NmeaLine:

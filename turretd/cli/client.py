@@ -89,7 +89,10 @@ def _command(name: str, help_: str, signed_argument: bool = False):
 @click.option("--json", "as_json", is_flag=True, help="print the reply as JSON")
 def status_cmd(endpoints, name, user, password_file, every, as_json):
     if every and name:
-        raise click.UsageError("--all and --name: one or the other")
+        from click.core import ParameterSource
+        if click.get_current_context().get_parameter_source("name") != ParameterSource.ENVIRONMENT:
+            raise click.UsageError("--all and --name: one or the other")
+        name = None   # $TURRETD_NAME is the default turret; --all asks every one
     try:
         with _client(endpoints, name, user, password_file, discover=not every) as c:
             if not every:
@@ -99,7 +102,12 @@ def status_cmd(endpoints, name, user, password_file, every, as_json):
             names = c.turrets()
             if not names:
                 raise TurretdError(f"no turretd daemon is alive at {', '.join(c.endpoints)}")
-            replies = {n: c.request_to(n, "status") for n in names}
+            replies = {}
+            for n in names:   # a turret that does not answer is reported, the others still are
+                try:
+                    replies[n] = c.request_to(n, "status", timeout=3.0)
+                except TurretdError as err:
+                    replies[n] = {"ok": False, "reason": str(err)}
     except TurretdError as err:
         click.echo(f"turretd: error: {err}", err=True)
         sys.exit(2)

@@ -101,11 +101,11 @@ class Daemon:
                                    lp.ss1_standstill_rad_s, self.bus, transport)
         self.sight = Sightline(self.turret, self.by_name, self.period_s, self.event)
         self.ins_link = None                    # the ship's INS on the bus, where the turret has one
-        self.ins_line = None                    # ... or its NMEA 0183 serial line (device_links.ins)
-        if self.turret.ins is not None and self.sight.loop is not None:
+        self.ins_line = None                    # ... or its NMEA 0183 serial line (device_links.ins),
+        if self.turret.ins is not None:         # read every cycle whether or not the LOS modes run
             if "ins" in cfg.device_links:
                 self.ins_link, self.ins_line = Nmea0183InsLink(), ins_line
-            else:
+            elif self.sight.loop is not None:
                 self.ins_link = InsLink()
                 self.router.add(self.ins_link.routes())
         self._ins_line_lost = False
@@ -241,10 +241,15 @@ class Daemon:
                 self.latch(ax, "control_error", f"{type(err).__name__} in the read stage: {err}")
                 ax.pos, ax.rate = ax.position, 0.0
         sight = self.sight
+        if self.ins_line is not None:
+            try:
+                self._drain_ins_line(now)
+            except Exception as err:   # nothing of the INS's line may stop the cycle
+                if not self._ins_line_lost:
+                    self._ins_line_lost = True   # said once; the INS then goes stale as any INS
+                    self.event("ins", None, "ins_line_error", f"{type(err).__name__}: {err}")
         if sight.loop is not None:
             try:
-                if self.ins_line is not None:
-                    self._drain_ins_line(now)
                 if self.ins_link is not None:
                     sight.ins(self.ins_link.latest, t, now)
                 sight.observe(t, dt)

@@ -113,6 +113,8 @@ def run_daemon(cfg: HilConfig, lockstep: bool | None = None, log=lambda s: print
         transport.close()
         for t in extra.values():
             t.close()
+        if ins_line is not None:
+            ins_line.close()
         telemetry = None
         if port is not None:
             telemetry = {"state_records": port.state_ring.written, "state_dropped": port.state_ring.dropped,
