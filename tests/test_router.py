@@ -51,6 +51,10 @@ def test_two_turrets_through_one_router(tmp_path):
         text = (config_dir() / "hil.toml").read_text().replace(
             'turret = "geared-50kg"', f'turret = "{config_dir() / "turrets" / "geared-50kg.toml"}"')
         text = text.replace('inject_listen = { host = "127.0.0.1", port = 54709 }', "")
+        # five real-time processes on two cores: the staleness checks get 1 s (a starved
+        # process once latched a stale stream; the staleness faults are tested in simulated time)
+        assert "stale_after_s = 0.15" in text
+        text = text.replace("stale_after_s = 0.15", "stale_after_s = 1.0\nfeedback_stale_after_s = 1.0")
         daemons = {}
         for name in ("t1", "t2"):
             cfg = tmp_path / f"{name}.toml"
@@ -86,7 +90,8 @@ def test_two_turrets_through_one_router(tmp_path):
         assert _cli("enable", "--axis", "az", "--name", "t2", "--endpoint", ep).returncode == 0
         env_default = subprocess.run([*CLI, "status", "--endpoint", ep, "--json"], capture_output=True, text=True,
                                      timeout=60, env={**os.environ, "TURRETD_NAME": "t2"})
-        assert json.loads(env_default.stdout)["axes"]["az"]["state"] == "enabled"
+        az = json.loads(env_default.stdout)["axes"]["az"]
+        assert az["state"] == "enabled", az["fault"]
         env_all = subprocess.run([*CLI, "status", "--all", "--endpoint", ep, "--json"], capture_output=True, text=True,
                                  timeout=60, env={**os.environ, "TURRETD_NAME": "t2"})   # the default, not a choice
         assert env_all.returncode == 0 and set(json.loads(env_all.stdout)["turrets"]) == {"t1", "t2"}, env_all.stderr
