@@ -187,6 +187,15 @@ def test_sigkill_during_recording_then_recover_and_the_driver_watchdog_cuts_the_
     assert "watchdog trips [1, 0]" in sim_line  # az was driven when the host died; el was not
 
 
+def _stop(daemon) -> None:
+    """SIGTERM, then the whole session (the telemetry process too) if it does not stop."""
+    daemon.send_signal(signal.SIGTERM)
+    try:
+        daemon.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        os.killpg(daemon.pid, signal.SIGKILL)
+
+
 def test_identify_and_tune_through_the_daemon(bench):
     """``turretd identify`` and ``tune --apply`` against the live daemon over Zenoh: the
     excitations run in its loop, their records come back whole through the telemetry
@@ -221,11 +230,7 @@ def test_identify_and_tune_through_the_daemon(bench):
         assert st["state"] == "enabled" and st["kp"] == pytest.approx(out["kp"]) and abs(st["position_rad"]) < 1e-3
         assert json.loads(cli("faults", "--json", "--endpoint", ep).stdout)["faults"] == []
     finally:
-        daemon.send_signal(signal.SIGTERM)
-        try:
-            daemon.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(daemon.pid, signal.SIGKILL)
+        _stop(daemon)
 
 
 def test_a_client_that_is_not_ours_finds_and_decodes_the_telemetry(bench):
@@ -245,11 +250,7 @@ def test_a_client_that_is_not_ours_finds_and_decodes_the_telemetry(bench):
         assert out["samples"] > 500 and out["decoded"] == out["samples"] and out["missing_required"] == []
         assert out["axes"] == ["az", "el"]
     finally:
-        daemon.send_signal(signal.SIGTERM)
-        try:
-            daemon.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(daemon.pid, signal.SIGKILL)
+        _stop(daemon)
 
 
 @pytest.mark.skipif(not (Path(__file__).parent / "js" / "node_modules" / "@foxglove" / "ws-protocol").is_dir(),
@@ -274,7 +275,7 @@ def test_foxglove_live_view_with_foxgloves_own_protocol_client(bench):
         th = threading.Thread(target=poke)
         th.start()
         r = subprocess.run(["node", str(Path(__file__).parent / "js" / "foxglove_live.mjs"), f"ws://127.0.0.1:{fport}",
-                            str(seconds), "/turret/az/state", "/turret/events", "/turret/loop"],
+                            str(seconds), "/turret/az/state", "/turret/loop", "/turret/events"],
                            capture_output=True, text=True, timeout=60)
         th.join(30)
         assert r.returncode == 0, r.stderr
@@ -292,11 +293,7 @@ def test_foxglove_live_view_with_foxgloves_own_protocol_client(bench):
         assert out["messages"].get("/turret/events", 0) >= 1 and out["first"]["/turret/events"]["kind"]
         assert out["messages"].get("/turret/loop", 0) >= 20
     finally:
-        daemon.send_signal(signal.SIGTERM)
-        try:
-            daemon.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(daemon.pid, signal.SIGKILL)
+        _stop(daemon)
 
 
 def test_a_foxglove_listen_beyond_loopback_is_refused(tmp_path):

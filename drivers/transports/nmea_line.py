@@ -12,11 +12,11 @@ daemon's INS staleness sees.
 
 from __future__ import annotations
 
-import socket
-
 import serial
 
 from turretd.errors import TurretdError
+
+from .serial_link import read_available
 
 READ_MAX = 1024     # bytes a cycle: 13 sentences of PASHR, far beyond 200 Hz at 1 kHz
 
@@ -32,25 +32,12 @@ class NmeaLine:
         self.bytes_read = 0
         self.lost: str | None = None
 
-    def _read_available(self) -> bytes:
-        sock = self._sock
-        if sock is not None:
-            try:
-                chunk = sock.recv(READ_MAX, socket.MSG_DONTWAIT)
-            except BlockingIOError:
-                return b""
-            if not chunk:
-                raise serial.SerialException("the far end closed the line")
-            return chunk
-        n = self.port.in_waiting
-        return self.port.read(min(n, READ_MAX)) if n else b""
-
     def drain(self, link, now: float) -> None:
         """What arrived since the last drain, to ``link.feed(data, now)``; never waits."""
         if self.lost is not None:
             return
         try:
-            chunk = self._read_available()
+            chunk = read_available(self.port, self._sock, READ_MAX)
         except (serial.SerialException, OSError) as err:
             self.lost = str(err) or type(err).__name__
             return

@@ -26,6 +26,21 @@ from ..serial_framing import MAX_ENCODED, Deframer, encode_frame
 from .base import Transport
 
 
+def read_available(port: serial.SerialBase, sock: socket.socket | None, cap: int) -> bytes:
+    """At most ``cap`` bytes of what is already there; never waits. ``sock``: pyserial's
+    socket of a ``socket://`` port (whose ``in_waiting`` says only 0 or 1), else None."""
+    if sock is not None:
+        try:
+            chunk = sock.recv(cap, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            return b""
+        if not chunk:
+            raise serial.SerialException("the far end closed the line")
+        return chunk
+    n = port.in_waiting
+    return port.read(min(n, cap)) if n else b""
+
+
 class SerialTransport(Transport):
     name = "serial"
 
@@ -63,18 +78,7 @@ class SerialTransport(Transport):
         self.stats.rx_errors += self.deframer.stats.errors - before
 
     def _read_available(self, cap: int) -> bytes:
-        """At most ``cap`` bytes of what is already there; never waits."""
-        sock = self._sock
-        if sock is not None:
-            try:
-                chunk = sock.recv(cap, socket.MSG_DONTWAIT)
-            except BlockingIOError:
-                return b""
-            if not chunk:
-                raise serial.SerialException("socket disconnected")
-            return chunk
-        n = self.port.in_waiting
-        return self.port.read(min(n, cap)) if n else b""
+        return read_available(self.port, self._sock, cap)
 
     def _next(self, t: float, left: int) -> bool:
         frames = self._frames

@@ -88,17 +88,34 @@ class SweepExcitation:
         self.start, self.direction, self.period = start_rad, direction, period_s
         self.cycles = int(round(duration_s / period_s))
         self.sweep_rate, self.w = sweep_rate_rad_s, 2 * math.pi * sweep_hz
-        self.exogenous = multisine(self.cycles, period_s, multisine_rad_s, seed)
+        # The multisine sample by sample (a few µs a cycle): the daemon plans at a cycle
+        # boundary, and the whole array took 73 ms to build there. ``exogenous`` builds it
+        # for the fit, off the loop.
+        freqs = multisine_hz(period_s)
+        self._lines = [(2 * math.pi * float(f), float(p)) for f, p in
+                       zip(freqs, np.random.default_rng(seed).uniform(0, 2 * np.pi, len(freqs)))]
+        self._scale = multisine_rad_s / len(freqs)
+        self._ms_args = (multisine_rad_s, seed)
+        self._exogenous = None
         a, b = start_rad - 0.1 * reach * direction, start_rad + reach * direction
         self.lo, self.hi = min(a, b), max(a, b)    # the envelope: a wandering axis is aborted
         self.rate_ref = 0.0
+
+    @property
+    def exogenous(self) -> np.ndarray:
+        """The multisine over the run (the instrument of the frequency response)."""
+        if self._exogenous is None:
+            self._exogenous = multisine(self.cycles, self.period, *self._ms_args)
+        return self._exogenous
 
     def path(self, k: int) -> float:
         return self.start + self.direction * self.excursion * (1 - math.cos(self.w * k * self.period))
 
     def update(self, k: int, position: float) -> tuple[float, float]:
         """The rate reference [rad/s] and the current added to the rate loop's output [A]."""
-        r = (self.direction * self.sweep_rate * math.sin(self.w * k * self.period) + float(self.exogenous[k])
+        t = k * self.period
+        ms = self._scale * sum(math.sin(w * t + p) for w, p in self._lines)
+        r = (self.direction * self.sweep_rate * math.sin(self.w * t) + ms
              + HOLD_GAIN * (self.path(k) - position))
         self.rate_ref = r
         return r, 0.0

@@ -50,6 +50,13 @@ class Excitations:
         """``decimation``: the state record goes out every this many cycles (an excitation's
         record needs every cycle)."""
         self.period_s, self.event, self.decimation = period_s, event, decimation
+        # A plan built once now, off the cycle: numpy's first random generator and first
+        # calls cost 20-70 ms, which a first `excite` paid at its cycle boundary.
+        try:
+            X.SweepExcitation(0.0, period_s, 4.0, 0.1, 0.25, 0.1, 0, None, None)
+            X.ResonanceExcitation(0.0, period_s, 6.0, 1.0, 0, None, None)
+        except ValueError:   # a loop too slow for the search: `excite` will say so with its reason
+            pass
 
     def begin(self, ax, cmd, t: float) -> dict:
         """Start ``cmd`` on ``ax`` (enabled, checked by the dispatcher): the reply."""
