@@ -35,7 +35,7 @@ def read_available(port: serial.SerialBase, sock: socket.socket | None, cap: int
         except BlockingIOError:
             return b""
         if not chunk:
-            raise serial.SerialException("the far end closed the line")
+            raise serial.SerialException("socket disconnected (the far end closed the line)")
         return chunk
     n = port.in_waiting
     return port.read(min(n, cap)) if n else b""
