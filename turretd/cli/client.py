@@ -22,7 +22,7 @@ def client_options(f):
                                                   "(default: $TURRETD_USER)")(f)
     f = click.option("--password-file", type=click.Path(dir_okay=False, exists=True), default=None,
                      help="file holding the password (default: $TURRETD_PASSWORD)")(f)
-    f = click.option("--name", default=None, envvar="TURRETD_NAME",
+    f = click.option("--name", "--turret", "name", default=None, envvar="TURRETD_NAME",
                      help="turret name (default: $TURRETD_NAME, else the one daemon that is alive)")(f)
     f = click.option("--endpoint", "endpoints", multiple=True,
                      help="daemon's Zenoh endpoint (default tcp/127.0.0.1:7447)")(f)

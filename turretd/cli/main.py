@@ -40,6 +40,7 @@ def _register() -> None:
     from .identify import identify_cmd
     from .tune import tune_cmd
     from .router import router_cmd
+    from .console import console_cmd
     from .adapt import adapt_cmd
     from .paper import paper_cmd
     from .presets import presets_cmd
@@ -51,6 +52,7 @@ def _register() -> None:
     cli.add_command(identify_cmd)
     cli.add_command(tune_cmd)
     cli.add_command(router_cmd)
+    cli.add_command(console_cmd)
     cli.add_command(adapt_cmd)
     cli.add_command(stabilise_cmd)
     cli.add_command(point_cmd)

@@ -5,6 +5,7 @@ access table of the daemon's kind (``acl_rules``) and Zenoh's TLS settings in ``
 
 from __future__ import annotations
 
+import json
 import sys
 
 
@@ -18,7 +19,7 @@ import click
 @click.option("--connect", "connect", multiple=True, help="override connect")
 def router_cmd(config_path, listen, connect):
     """Run a Zenoh router until SIGTERM or SIGINT; prints one ready line on stdout."""
-    from ..config.load import ConfigError, load_router
+    from ..config.load import ConfigError, load_router, read_password
     from ..signals import stop_on_signals
     from ..telemetry.service import zenoh_config
     try:
@@ -28,7 +29,13 @@ def router_cmd(config_path, listen, connect):
         sys.exit(2)
     import zenoh
     stop = stop_on_signals()
-    zc = zenoh_config(cfg.listen, cfg.connect, mode="router", access=cfg.access, extra=cfg.extra)
+    zc = zenoh_config(cfg.listen, cfg.connect, mode="router", user=cfg.user, password=read_password(cfg.password_file),
+                      access=cfg.access, extra=cfg.extra, tls=cfg.tls)
+    zc.insert_json5("transport/link/tx/lease", str(int(cfg.lease_s * 1000)))
+    ms = int(cfg.reconnect_s * 1000)
+    zc.insert_json5("connect/retry", json.dumps({"period_init_ms": ms, "period_max_ms": ms,
+                                                 "period_increase_factor": 1.0}))
+    zc.insert_json5("connect/timeout_ms", str(2 * ms))
     try:
         session = zenoh.open(zc)
     except Exception as err:

@@ -407,11 +407,39 @@ def _hil_from_data(raw_dict: dict, base: Path, src: str, explicit_period: bool):
 def _check_access(cfg, base: Path, source: str):
     """The users file exists and names every operator and observer; the roles do not
     overlap. Returns ``cfg`` with the users file's path made absolute."""
-    a = cfg.zenoh.access
-    if a is None:
-        return cfg
-    access = checked_access(a, base, source, "zenoh.access")
-    return msgspec.structs.replace(cfg, zenoh=msgspec.structs.replace(cfg.zenoh, access=access))
+    z = cfg.zenoh
+    if z.user is not None and z.password_file is None:
+        raise ConfigError("zenoh.password_file", f"user {z.user!r} without a password_file", source)
+    if z.password_file is not None:
+        z = msgspec.structs.replace(z, password_file=str(checked_password(z.password_file, z.user, base, source,
+                                                                           "zenoh")))
+    if z.access is not None:
+        z = msgspec.structs.replace(z, access=checked_access(z.access, base, source, "zenoh.access"))
+    return msgspec.structs.replace(cfg, zenoh=z)
+
+
+def _path(p: str, base: Path) -> Path:
+    return Path(p) if Path(p).is_absolute() else base / p
+
+
+def checked_password(password_file: str, user: str | None, base: Path, source: str, key: str) -> Path:
+    """``{key}.password_file`` readable, its first line a password, and ``{key}.user`` given."""
+    path = _path(password_file, base)
+    at = f"{key}." if key else ""
+    if not user:
+        raise ConfigError(f"{at}user", "a password_file without a user: name the user it is for", source)
+    try:
+        first = (path.read_text().splitlines() or [""])[0]
+    except OSError as err:
+        raise ConfigError(f"{at}password_file", f"cannot read {path}: {err.strerror}", source) from None
+    if not first.strip():
+        raise ConfigError(f"{at}password_file", f"{path}: its first line (the password) is empty", source)
+    return path.resolve()
+
+
+def read_password(path: str | None) -> str | None:
+    """The password in a checked ``password_file`` (its first line)."""
+    return None if path is None else Path(path).read_text().splitlines()[0].strip()
 
 
 def checked_access(a, base: Path, source: str, key: str):
@@ -429,14 +457,25 @@ def checked_access(a, base: Path, source: str, key: str):
         if not sep or not user or not password:
             raise ConfigError(f"{key}.users_file", f"{users_path} line {k}: expected user:password", source)
         users.add(user)
-    for role in ("operators", "observers"):
+    for role in ("operators", "observers", "turrets"):
         for k, name in enumerate(getattr(a, role)):
             if name not in users:
                 raise ConfigError(f"{key}.{role}[{k}]", f"{name!r} is not in {users_path}", source)
-    both = set(a.operators) & set(a.observers)
-    if both:
-        raise ConfigError(f"{key}.observers", f"{', '.join(sorted(both))} listed as operator too", source)
-    if not (a.operators or a.cert_common_names_operators):
+    for turret, names in a.turret_operators.items():
+        if not turret or any(c in turret for c in "/*$?#"):
+            raise ConfigError(f"{key}.turret_operators", f"{turret!r} is not a turret name (turret/<name>/…)", source)
+        for k, name in enumerate(names):
+            if name not in users:
+                raise ConfigError(f"{key}.turret_operators.{turret}[{k}]", f"{name!r} is not in {users_path}", source)
+    roles = [("operators", set(a.operators)), ("observers", set(a.observers)), ("turrets", set(a.turrets)),
+             ("turret_operators", {n for names in a.turret_operators.values() for n in names})]
+    for i, (role, names) in enumerate(roles):
+        for other, others in roles[:i]:
+            both = names & others
+            if both:
+                raise ConfigError(f"{key}.{role}", f"{', '.join(sorted(both))} listed in {other} too: one role "
+                                                   f"a user", source)
+    if not (a.operators or a.cert_common_names_operators or any(a.turret_operators.values())):
         raise ConfigError(f"{key}.operators", "nobody could command the turret: name an operator", source)
     return msgspec.structs.replace(a, users_file=str(users_path.resolve()))
 
@@ -463,6 +502,26 @@ def load_router(path: str | Path, listen: list[str] | None = None, connect: list
                                                      f"true (with access control and TLS) to link hosts", src)
     if not cfg.listen:
         raise ConfigError("listen", "a router that listens nowhere serves nobody: give an endpoint", src)
+    for key in ("listen", "connect"):   # beyond this machine: TLS only
+        for k, ep in enumerate(getattr(cfg, key)):
+            host = ep.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+            if not is_loopback(host) and (not ep.startswith("tls/") or cfg.tls is None):
+                raise ConfigError(f"{key}[{k}]", f"{ep!r} leaves this machine: a link between hosts is tls/ "
+                                                 f"with the [tls] table (the ship's CA, this router's "
+                                                 f"certificate and key)", src)
+    if cfg.tls is not None:
+        tls = {}
+        for field_name in ("ca", "certificate", "private_key"):
+            p = _path(getattr(cfg.tls, field_name), path.parent)
+            if not p.is_file() or not os.access(p, os.R_OK):
+                raise ConfigError(f"tls.{field_name}", f"cannot read {p}", src)
+            tls[field_name] = str(p.resolve())
+        cfg = msgspec.structs.replace(cfg, tls=msgspec.structs.replace(cfg.tls, **tls))
+    if cfg.user is not None and cfg.password_file is None:
+        raise ConfigError("password_file", f"user {cfg.user!r} without a password_file", src)
+    if cfg.password_file is not None:
+        cfg = msgspec.structs.replace(cfg, password_file=str(checked_password(cfg.password_file, cfg.user,
+                                                                               path.parent, src, "")))
     if cfg.access is not None:
         cfg = msgspec.structs.replace(cfg, access=checked_access(cfg.access, path.parent, src, "access"))
     return cfg

@@ -654,6 +654,19 @@ class SerialLinkConfig(_Base, kw_only=True):
                  "drivers.protocol.nmea0183) [framed | nmea0183]") = "framed"
 
 
+class ConsoleLinkConfig(_Base, kw_only=True):
+    """What the turret does when it loses its consoles: a console that attaches (``turretd
+    console``) puts a heartbeat on ``turret/<name>/console/<id>`` every 0.1 s; when none has
+    been heard for this long (the console closed, crashed, or its link or a router died), the
+    daemon takes ``action`` and says so on the events channel. Short-lived CLI calls attach
+    nothing and arm nothing."""
+
+    lost_after_s: _f(0.1, 3600, desc="the safe action after this long without an attached console; "
+                                     "none = never [s]") | None = None
+    action: _d(Literal["hold", "stop"], "hold: stop any motion and hold where the axis is; stop: "
+                                        "the controlled stop, then de-energised [hold|stop]") = "hold"
+
+
 class ZenohConfig(_Base, kw_only=True):
     """The daemon's Zenoh endpoint: telemetry under ``turret/<name>/…`` and the command API.
 
@@ -672,6 +685,11 @@ class ZenohConfig(_Base, kw_only=True):
     access: AccessConfig | None = None   # None: no authentication (loopback only, the default)
     extra: _d(dict[str, str | int | float | bool | list | dict], "more Zenoh settings by their key path "
               "[table] (TLS, say)") = {}
+    user: _d(str | None, "the daemon's user toward the router it connects to, where the router "
+                         "checks access [user name]") = None
+    password_file: _d(str | None, "that user's password, the file's first line [path, relative to the "
+                                  "configuration file]") = None
+    console_link: ConsoleLinkConfig = field(default_factory=lambda: ConsoleLinkConfig())
 
 
 class AccessConfig(_Base, kw_only=True):
@@ -688,6 +706,25 @@ class AccessConfig(_Base, kw_only=True):
                                                "certificate [common names]") = []
     cert_common_names_observers: _d(list[str], "with mutual TLS: observers by their certificate "
                                                "[common names]") = []
+    turret_operators: _d(dict[str, list[str]], "operators of some turrets only {turret name: [users]}: "
+                                               "they command those and observe every other "
+                                               "[table of user names]") = {}
+    turrets: _d(list[str], "where a router checks access: the daemons' users, which publish and answer "
+                           "on turret/** [user names in users_file]") = []
+    cert_common_names_routers: _d(list[str], "where a router checks access: the other hosts' routers by "
+                                             "their certificate (mutual TLS), which pass everything on "
+                                             "turret/** [common names]") = []
+
+
+class TlsConfig(_Base, kw_only=True):
+    """TLS on a router's links to the other hosts (``tls/`` endpoints): every router presents
+    its certificate, signed by the ship's CA, and checks the other's (mutual TLS)."""
+
+    ca: _d(str, "the CA that signs every router's certificate [path, relative to the file]")
+    certificate: _d(str, "this router's certificate, its subjectAltName the address it listens on "
+                         "[path, PEM]")
+    private_key: _d(str, "its private key [path, PEM; readable by the service only]")
+    mutual: _d(bool, "require the other side's certificate too (mutual TLS) [flag]") = True
 
 
 class RouterConfig(_Base, kw_only=True):
@@ -701,7 +738,16 @@ class RouterConfig(_Base, kw_only=True):
     access: AccessConfig | None = None
     extra: _d(dict[str, str | int | float | bool | list | dict], "more Zenoh settings by their key path "
               "[table] (transport/link/tls/…)") = {}
-    allow_non_loopback: _d(bool, "listen or connect beyond this machine [flag]") = False
+    allow_non_loopback: _d(bool, "listen or connect beyond this machine [flag]; those endpoints "
+                                 "must be tls/ with [tls]") = False
+    tls: TlsConfig | None = None
+    lease_s: _f(0.5, 60, desc="a link that has heard nothing this long is closed, and the routers' "
+                             "routes through it withdrawn (Zenoh's lease; keep-alives 4 times as often) [s]") = 2.0
+    reconnect_s: _f(0.05, 10, desc="a lost link to another router is tried again this often, and a "
+                                  "try gives up after twice this [s]") = 0.5
+    user: _d(str | None, "this router's user toward the routers it connects to, where they check "
+                         "access [user name]") = None
+    password_file: _d(str | None, "that user's password, the file's first line [path]") = None
 
 
 class RecordingConfig(_Base, kw_only=True):

@@ -196,6 +196,13 @@ class Joint(_Cmd, tag="joint"):
     """Leave the LOS modes: each axis holds its joint angle where it is."""
 
 
+class ConsoleLost(_Cmd, tag="console_lost"):
+    """Not a client's: the telemetry process sends it when every attached console has been gone
+    for ``zenoh.console_link.lost_after_s`` (no Zenoh query parses to it)."""
+    action: str           # "hold" or "stop"
+    lost_s: float         # how long the consoles have been gone
+
+
 Command = Union[Status, Config, Enable, Disable, Move, Rate, Stop, Step, Gains, ClearFaults, Faults, Estop,
                 Point, Stabilise, Track, Joint, Excite]
 VERBS = ("status", "config", "enable", "disable", "move", "rate", "stop", "step", "gains",

@@ -220,6 +220,23 @@ def _excite(d, cmd, targets) -> dict:
     return d.excitations.begin(targets[0], cmd, d.t_now)
 
 
+def _console_lost(d, cmd) -> dict:
+    """No attached console heard for ``lost_after_s``: ``hold`` stops every axis's motion
+    where it is (as ``stop``: a LOS mode is left); ``stop`` latches ``console_lost`` (the
+    controlled stop, then output off) if an axis is enabled."""
+    enabled = [a for a in d.axes if a.lifecycle.state == ENABLED]
+    what = (f"no attached console heard for {cmd.lost_s:.1f} s: " +
+            ("nothing enabled, nothing to do" if not enabled else
+             "the axes stop and hold where they are" if cmd.action == "hold" else "controlled stop"))
+    d.event("console", None, "console_lost", what)
+    if enabled and cmd.action == "hold":
+        _stop(d, C.Stop(axis=None), list(d.axes))
+    elif enabled:
+        d.latch(None, "console_lost", what)
+    return {"ok": True, "action": cmd.action if enabled else "none"}
+
+
+TURRET_VERBS["console_lost"] = _console_lost
 AXIS_VERBS = {"excite": _excite, "enable": _enable, "disable": _disable, "clear_faults": _clear_faults, "stop": _stop,
               "move": _move, "rate": _rate, "step": _step, "gains": _gains}
 

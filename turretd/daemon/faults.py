@@ -104,6 +104,13 @@ _SPECS = [
               "them) closed or broke: nobody can command the turret any more", "the link is back "
               "(a restart of the daemon)", stop=1,
               stop_note="every enabled axis ramps to rest on its gyro: a jog must not run on unheard"),
+    FaultSpec("console_lost", TURRET,
+              "zenoh.console_link.action = \"stop\": no attached console (`turretd console`, its "
+              "heartbeat) heard for zenoh.console_link.lost_after_s, with an axis enabled "
+              "(the console closed or crashed, or its link or a router died); action \"hold\" "
+              "latches nothing: the axes stop and hold", "clear_faults; nothing else is checked: "
+              "the operator, on a console again, decides", stop=1,
+              stop_note="every enabled axis ramps to rest on its gyro"),
     FaultSpec("control_error", AXIS,
               "an exception, or a value that is not finite or does not fit the command frame, in "
               "the axis's update (controller, reference, guards): the cycle still sends safe "

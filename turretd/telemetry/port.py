@@ -18,7 +18,7 @@ import time
 from .records import FRAME_RECORD, state_struct
 from .ring import Ring
 
-SAFETY_VERBS = frozenset(("estop", "disable", "stop"))   # applied at the next cycle, whatever waits
+SAFETY_VERBS = frozenset(("estop", "disable", "stop", "console_lost"))   # applied at the next cycle, whatever waits
 READ_MAX = 64        # messages read from the pipe per cycle at most
 WAITING_MAX = 64     # other commands waiting for the loop at most
 

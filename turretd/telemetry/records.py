@@ -38,6 +38,7 @@ class AxisState(msgspec.Struct, kw_only=True):
     command: float
     command_kind: str
     current_a: float
+    cycle: int = 0     # the loop's cycle count: consecutive at the loop's rate (a gap is a drop)
 
 
 class LoopTiming(msgspec.Struct, kw_only=True):
@@ -245,5 +246,6 @@ def unflatten(record: tuple, axes: list[str], kinds: list[str]) -> tuple[LoopTim
         out.append(AxisState(t_s=t, axis=name, state=STATES[int(v[0])], mode=MODES[int(v[1])],
                              reference_rad=v[2], reference_rate_rad_s=v[3], position_rad=v[4],
                              rate_rad_s=v[5], error_rad=v[6], prediction_rad=v[7], kp=v[8],
-                             law_output=v[9], command=v[10], command_kind=kinds[k], current_a=v[11]))
+                             law_output=v[9], command=v[10], command_kind=kinds[k], current_a=v[11],
+                             cycle=int(cycle)))
     return timing, out

@@ -46,13 +46,15 @@ from .records import (FRAME_RECORD, FRAMES_PER_MESSAGE, CommandLog, Event, LosSt
 from .recording import Recorder
 from .port import SAFETY_VERBS   # a worker of their own here, first at the loop there
 from .ring import Ring
+from .console_link import ConsoleWatch
 
 
 def zenoh_config(listen: list[str], connect: list[str], mode: str = "peer", user: str | None = None,
-                 password: str | None = None, access=None, extra: dict | None = None):
+                 password: str | None = None, access=None, extra: dict | None = None, tls=None):
     """A Zenoh config with multicast and gossip scouting off and explicit endpoints only;
     ``user``/``password``: this session's credentials; ``access``: an AccessConfig (the
-    daemon's side: who may connect, and the access-control rules); ``extra``: more keys."""
+    side that checks: who may connect, and the access-control rules); ``tls``: a TlsConfig
+    (a router's links to the other hosts); ``extra``: more keys, last."""
     import zenoh
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(mode))
@@ -69,6 +71,11 @@ def zenoh_config(listen: list[str], connect: list[str], mode: str = "peer", user
         c.insert_json5("transport/auth/usrpwd", json.dumps(auth))
     if access is not None:
         c.insert_json5("access_control", json.dumps(acl_rules(access)))
+    if tls is not None:
+        for key, value in (("root_ca_certificate", tls.ca), ("listen_certificate", tls.certificate),
+                           ("listen_private_key", tls.private_key), ("connect_certificate", tls.certificate),
+                           ("connect_private_key", tls.private_key), ("enable_mtls", tls.mutual)):
+            c.insert_json5(f"transport/link/tls/{key}", json.dumps(value))
     for key, value in (extra or {}).items():
         c.insert_json5(key, json.dumps(value))
     return c
@@ -80,9 +87,16 @@ SCHEMA_KINDS = ("axis_state", "timing_summary", "event", "los_state", "loop_timi
 COALESCED_VERBS = frozenset(READ_ONLY_VERBS)   # waiting together: one loop request
 
 
+ACL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "declare_queryable", "reply", "liveliness_token",
+                "declare_liveliness_subscriber", "liveliness_query")
+
+
 def acl_rules(access) -> dict:
-    """Zenoh access control for the daemon's session: deny by default; observers watch,
-    ask read-only questions and the payload schemas; operators also command."""
+    """Zenoh access control for the session that checks (a daemon's, or a router's): deny by
+    default; observers watch, ask read-only questions and the payload schemas; operators also
+    command; an operator of some turrets (``turret_operators``) commands those and observes the
+    rest; where a router checks, the daemons (``turrets``) and the other hosts' routers
+    (``cert_common_names_routers``) pass everything on ``turret/**``."""
     watch_in = {"id": "watch-in", "permission": "allow", "flows": ["ingress"],
                 "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
                 "key_exprs": ["turret/**"]}
@@ -90,27 +104,40 @@ def acl_rules(access) -> dict:
                  "messages": ["put", "delete", "reply", "liveliness_token"], "key_exprs": ["turret/**"]}
     ask = {"id": "ask", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
            "key_exprs": [f"turret/*/cmd/{v}" for v in READ_ONLY_VERBS]}
-    command = {"id": "command", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
-               "key_exprs": ["turret/*/cmd/**"]}
+    command = {"id": "command", "permission": "allow", "flows": ["ingress"], "messages": ["query", "put", "delete"],
+               "key_exprs": ["turret/*/cmd/**", "turret/*/console/*"]}   # commands, and a console's heartbeat
+    beat_out = {"id": "beat-out", "permission": "allow", "flows": ["egress"], "messages": ["declare_subscriber"],
+                "key_exprs": ["turret/*/console/*"]}   # a console's publisher learns the daemon hears its beat
     schema = {"id": "schema", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
               "key_exprs": ["turret/*/schema/**"]}
+    trusted = {"id": "trusted", "permission": "allow", "flows": ["ingress", "egress"], "messages": list(ACL_MESSAGES),
+               "key_exprs": ["turret/**"]}
+    rules = [watch_in, watch_out, ask, command, beat_out, schema, trusted]
     subjects, policies = [], []
-    for role, rules, users, cns in (
-            ("operators", ["watch-in", "watch-out", "command", "schema"], access.operators,
-             access.cert_common_names_operators),
-            ("observers", ["watch-in", "watch-out", "ask", "schema"], access.observers,
-             access.cert_common_names_observers)):
+
+    def policy(role: str, rule_ids: list[str], users, cns=()) -> None:
         ids = []
         if users:
-            subjects.append({"id": f"{role}-by-name", "usernames": users})
+            subjects.append({"id": f"{role}-by-name", "usernames": list(users)})
             ids.append(f"{role}-by-name")
         if cns:
-            subjects.append({"id": f"{role}-by-cert", "cert_common_names": cns})
+            subjects.append({"id": f"{role}-by-cert", "cert_common_names": list(cns)})
             ids.append(f"{role}-by-cert")
         if ids:
-            policies.append({"id": role, "rules": rules, "subjects": ids})
-    return {"enabled": True, "default_permission": "deny", "rules": [watch_in, watch_out, ask, command, schema],
-            "subjects": subjects, "policies": policies}
+            policies.append({"id": role, "rules": rule_ids, "subjects": ids})
+
+    policy("operators", ["watch-in", "watch-out", "command", "beat-out", "schema"], access.operators,
+           access.cert_common_names_operators)
+    policy("observers", ["watch-in", "watch-out", "ask", "schema"], access.observers,
+           access.cert_common_names_observers)
+    for k, (turret, users) in enumerate(sorted(access.turret_operators.items())):
+        rules.append({"id": f"command-{k}", "permission": "allow", "flows": ["ingress"],
+                      "messages": ["query", "put", "delete"],
+                      "key_exprs": [f"turret/{turret}/cmd/**", f"turret/{turret}/console/*"]})
+        policy(f"operators-of-{k}", ["watch-in", "watch-out", "ask", "schema", "beat-out", f"command-{k}"], users)
+    policy("links", ["trusted"], access.turrets, access.cert_common_names_routers)
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
 
 
 # Cycles taken from the ring at a time: the recorder's chunk is closed on time between
@@ -234,6 +261,9 @@ class TelemetryService:
         self._ids = itertools.count(1)
         self._collectors: list = []   # the step tests' and excitations' collectors
         self._lock = threading.Lock()
+        link = cfg.zenoh.console_link
+        self.consoles = ConsoleWatch(link.lost_after_s, link.action)   # under _consoles_lock
+        self._consoles_lock = threading.Lock()
         self.recorder = (Recorder(cfg.recording.directory, self.name, msgspec.to_builtins(cfg),
                                   cfg.recording.flush_interval_s, cfg.recording.max_file_bytes,
                                   cfg.recording.max_file_s, cfg.recording.max_directory_bytes,
@@ -259,7 +289,9 @@ class TelemetryService:
     def open_zenoh(self) -> None:
         import zenoh
         z = self.cfg.zenoh
-        self.session = zenoh.open(zenoh_config(z.listen, z.connect, access=z.access, extra=z.extra))
+        from ..config.load import read_password
+        self.session = zenoh.open(zenoh_config(z.listen, z.connect, user=z.user, password=read_password(z.password_file),
+                                               access=z.access, extra=z.extra))
         s = self.session
         drop = zenoh.CongestionControl.DROP
 
@@ -276,6 +308,26 @@ class TelemetryService:
         self.q_cmd = s.declare_queryable(f"{self.prefix}/cmd/*", self._on_query)
         self.q_schema = s.declare_queryable(f"{self.prefix}/schema/*", self._on_schema)
         self.token = s.liveliness().declare_token(f"{self.prefix}/alive")
+        self.console_sub = s.declare_subscriber(f"{self.prefix}/console/*", self._on_console)
+
+    def _on_console(self, sample) -> None:
+        """A console's heartbeat, or its leave (a delete)."""
+        import zenoh
+        key, now = str(sample.key_expr), time.monotonic()
+        with self._consoles_lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.consoles.beat(key, now)
+            else:
+                self.consoles.leave(key, now)
+
+    def _console_tick(self) -> None:
+        """No console heard for lost_after_s: the safe action, at the loop (a thread waits for
+        its reply, and the loop announces it on the events channel)."""
+        with self._consoles_lock:
+            gone = self.consoles.due(time.monotonic())
+        if gone is not None:
+            cmd = C.ConsoleLost(action=self.consoles.action, lost_s=gone)
+            threading.Thread(target=self.request, args=(cmd,), name="console-lost", daemon=True).start()
 
     def _on_schema(self, query) -> None:
         """``schema/command``: the requests, with every field's range; ``schema/command_log``
@@ -420,7 +472,9 @@ class TelemetryService:
             return {"ok": True, "config": msgspec.to_builtins(self.cfg)}
         snap = self._snapshot
         if snap is not None and verb == "status":
-            return {"ok": True, **snap["status"]}
+            with self._consoles_lock:
+                consoles = self.consoles.status(time.monotonic())
+            return {"ok": True, **snap["status"], "consoles": consoles}
         if snap is not None and verb == "faults":
             return {"ok": True, "faults": snap["faults"], "latched": snap["latched"]}
         slot = self._send(cmd)
@@ -621,6 +675,7 @@ class TelemetryService:
                 if time.monotonic() >= next_summary:
                     next_summary += 0.1
                     self._summarise()
+                    self._console_tick()
                 if self.recorder is not None:
                     with self._lock:
                         self.recorder.tick()

@@ -1,0 +1,130 @@
+"""Issue 13 across hosts: three hosts as network namespaces on one bridged ship network,
+a Zenoh router on each (mutual TLS between them, user/password and the access table on
+every one), turret t1 on host 0 and t2 on host 2 (a simulator and a daemon each, connected to
+their host's router only), consoles on host 1. Checked: every host finds both turrets;
+wrong credentials do not connect; an observer commands nothing; an operator of t1 commands
+t1 and not t2; a router whose certificate the ship's CA did not sign joins nobody; a cut of
+the console host's link is reported by the console, the turret it was attached to takes its
+safe action (hold) once the console's heartbeat stops, the other turret (nobody attached)
+takes none, the console comes back by itself when the link does, no daemon faults, and the
+recording on the turret's host has every cycle.
+
+Bounded (every wait has its limit; every process is stopped here). Skipped, with the reason,
+where network namespaces cannot be made (not root, no iproute2). The figures of the goals
+(round trips, drops, lateness, recovery time) are the fleet benchmark's (``python -m bench
+fleet``), not asserted here.
+"""
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+
+from turretd.harness.ship_net import ShipNet, make_tls, unavailable
+
+REASON = unavailable()
+pytestmark = pytest.mark.skipif(REASON is not None, reason=f"no network namespaces here: {REASON}")
+
+
+def _status(fleet, host, user, turret):
+    r = fleet.cli(host, user, "status", "--turret", turret, "--json")
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def _rogue_router(fleet, net, tmp_path):
+    """A router on host 1 with a certificate of another CA, linking to host 0's router."""
+    from turretd.harness.fleet import CLI, LINK_PORT
+    tls = make_tls(tmp_path / "rogue-tls", {"router-h1": net.address(1)})["router-h1"]
+    toml = tmp_path / "rogue.toml"
+    toml.write_text("\n".join([
+        'listen = ["tcp/127.0.0.1:7456"]', f'connect = ["tls/{net.address(0)}:{LINK_PORT}"]',
+        "allow_non_loopback = true", "[tls]", *(f"{k} = {json.dumps(v)}" for k, v in tls.items()), ""]))
+    from turretd.harness.hil_demo import wait_until_ready
+    p = fleet.popen(1, [*CLI, "router", "--config", str(toml)])
+    wait_until_ready(p, 60)
+    return "tcp/127.0.0.1:7456"
+
+
+def test_turrets_and_consoles_across_hosts(tmp_path):
+    from turretd.harness.fleet import CLI, Fleet
+    with ShipNet(3) as net:
+        fleet = Fleet(net, tmp_path / "fleet", {"t1": 0, "t2": 2}, lost_after_s=1.5, action="hold")
+        try:
+            fleet.start()   # every host's `list` (through its router) has t1 and t2
+            # credentials: a wrong password, an unknown user, none: no session at all
+            for user, pw in (("alice", "not-hers"), ("mallory", "x")):
+                if user == "mallory":
+                    (fleet.dir / "mallory.pw").write_text("x\n")
+                r = fleet.cli(1, user, "status", "--turret", "t1", "--json", password=pw)
+                assert r.returncode == 2 and "cannot reach" in r.stderr, (user, r.stdout, r.stderr)
+            r = fleet.cli(1, None, "status", "--turret", "t1", "--json")
+            assert r.returncode == 2 and "cannot reach" in r.stderr
+            # roles: bob observes both and commands neither; carol commands t1 only
+            for t in ("t1", "t2"):
+                assert _status(fleet, 1, "bob", t)["axes"]["az"]["state"] == "idle"
+                r = fleet.cli(1, "bob", "enable", "--axis", "az", "--turret", t, timeout=60)
+                assert r.returncode != 0 and "may not be allowed" in r.stderr, r.stderr
+            r = fleet.cli(1, "carol", "enable", "--axis", "az", "--turret", "t2")
+            assert r.returncode != 0 and "may not be allowed" in r.stderr
+            assert _status(fleet, 1, "alice", "t2")["axes"]["az"]["state"] == "idle"
+            r = fleet.cli(1, "carol", "enable", "--axis", "az", "--turret", "t1")
+            assert r.returncode == 0, r.stderr
+            r = fleet.cli(1, "alice", "enable", "--axis", "az", "--turret", "t2")
+            assert r.returncode == 0, r.stderr
+            # TLS: a router whose certificate the ship's CA did not sign reaches no turret
+            rogue = _rogue_router(fleet, net, tmp_path)
+            r = subprocess.run(net.argv(1, [*CLI, "list", "--json", "--endpoint", rogue]), capture_output=True,
+                               text=True, timeout=60)
+            assert r.returncode == 0 and json.loads(r.stdout)["turrets"] == [], r.stdout + r.stderr
+
+            # a console on host 1 attached to t1 (on host 0); the console host's link is cut
+            con = fleet.console(1, "alice", "t1")
+            assert con.wait_for("attached", 60) is not None, con.proc.stderr.read()
+            end = time.monotonic() + 30
+            while _status(fleet, 0, "alice", "t1")["consoles"]["attached"] != 1:
+                assert time.monotonic() < end, "t1 never saw the console attach"
+                time.sleep(0.5)
+            assert _status(fleet, 0, "alice", "t2")["consoles"]["attached"] == 0
+            missed0 = {t: _status(fleet, h, "alice", t)["loop"]["missed_cycles"] for t, h in (("t1", 0), ("t2", 2))}
+            t_cut = time.monotonic()
+            net.cut(1)
+            lost = con.wait_for("link_lost", 10)
+            assert lost is not None, "the console did not report the lost link"
+            # t1 holds once the console's heartbeat has been unheard for lost_after_s: the
+            # hold is announced and counted
+            end = time.monotonic() + 20
+            while (st := _status(fleet, 0, "alice", "t1"))["consoles"]["actions_taken"] < 1:
+                assert time.monotonic() < end, st["consoles"]
+                time.sleep(0.5)
+            assert st["consoles"]["attached"] == 0 and st["axes"]["az"]["state"] == "enabled"
+            assert st["axes"]["az"]["fault"] is None
+            t2 = _status(fleet, 2, "alice", "t2")
+            assert t2["consoles"]["actions_taken"] == 0 and t2["axes"]["az"]["state"] == "enabled"
+            net.restore(1)
+            back = con.wait_for("link_back", 60)
+            assert back is not None, "the console did not come back by itself"
+            summary = con.finish()
+            assert summary["samples"]["az"] > 0 and summary["outages_s"], summary
+            print(f"\nconsole: link lost reported {lost[0] - t_cut:.2f} s after the cut; "
+                  f"outage {back[1]['outage_s']:.2f} s; missed cycles before the cut {missed0}")
+            for t, h in (("t1", 0), ("t2", 2)):   # no daemon faulted for it
+                st = _status(fleet, h, "alice", t)
+                assert all(a["fault"] is None for a in st["axes"].values()), st["axes"]
+        finally:
+            fleet.stop()
+        for name, d in fleet.daemons.items():
+            assert d.returncode == 0, (name, d.returncode, d.stderr.read()[-2000:])
+        # the recording on t1's host has every cycle, across the cut
+        from mcap.reader import make_reader
+        cycles = []
+        for path in fleet.recordings("t1"):
+            with open(path, "rb") as f:
+                for _, channel, message in make_reader(f).iter_messages(topics=["/turret/loop"]):
+                    cycles.append(json.loads(message.data)["cycle"])
+        assert cycles, fleet.recordings("t1")
+        cycles.sort()
+        gaps = [(a, b) for a, b in zip(cycles, cycles[1:]) if b != a + 1]
+        assert not gaps, gaps[:5]
