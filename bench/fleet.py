@@ -1,0 +1,159 @@
+"""``python -m bench.fleet``: issue 13's goals, measured across network namespaces.
+
+Three hosts (namespaces on one bridged ship network), a router on each (mutual TLS between
+them, authentication and the access table on each), turrets t1 t2 on host 0 and t3 t4 on host
+2 (a simulator and a daemon each, recording), consoles on host 1: every path from a console
+to a turret goes through two routers. Phases, each beside its baseline in the same run:
+
+1. **no console**: the turrets alone for ``--phase-s``; each turret's loop lateness p99 (from
+   its own recording) is the baseline;
+2. **consoles**: three consoles attached (t1, t3, t4) following the 1 kHz state of every axis,
+   and round trips (``status``, ``stop``) from host 1; lateness p99 again, its ratio to
+   phase 1, state cycles missing at the consoles;
+3. **link cut**: host 1 off the ship network for ``--cut-s``; when each console reports it,
+   how long after the link's return each is back, missed cycles and recording gaps on the
+   turrets' hosts over the whole run.
+
+Needs root and iproute2 (network namespaces). Numbers move between runs on these machines:
+compare within one run. Prints a table and, with ``--json``, the whole result.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+
+from turretd.harness.fleet import CLI, LOCAL, USERS, Fleet
+from turretd.harness.ship_net import ShipNet, unavailable
+
+TURRETS = {"t1": 0, "t2": 0, "t3": 2, "t4": 2}
+CONSOLE_HOST = 1
+ATTACHED = ("t1", "t3", "t4")
+
+
+def _loop_records(fleet: Fleet, name: str) -> list[tuple[int, int, float, int]]:
+    """(log time ns, cycle, lateness µs, missed cycles) of every cycle recorded by ``name``."""
+    from mcap.reader import make_reader
+    out = []
+    for path in fleet.recordings(name):
+        with open(path, "rb") as f:
+            for _, _, m in make_reader(f).iter_messages(topics=["/turret/loop"]):
+                d = json.loads(m.data)
+                out.append((m.log_time, d["cycle"], d["lateness_us"], d["missed_cycles"]))
+    return sorted(out)
+
+
+def _window(recs, t0_ns: int, t1_ns: int) -> dict:
+    w = [r for r in recs if t0_ns <= r[0] < t1_ns]
+    if not w:
+        return {"cycles": 0}
+    late = sorted(r[2] for r in w)
+    return {"cycles": len(w), "lateness_p99_us": round(late[int(0.99 * (len(late) - 1))], 1),
+            "missed_cycles": w[-1][3] - w[0][3]}
+
+
+def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200) -> dict:
+    reason = unavailable()
+    if reason:
+        return {"skipped": reason}
+    out: dict = {"turrets": TURRETS, "console_host": CONSOLE_HOST, "phase_s": phase_s, "cut_s": cut_s}
+    with tempfile.TemporaryDirectory() as tmp, ShipNet(3) as net:
+        fleet = Fleet(net, tmp, TURRETS, lost_after_s=None)
+        try:
+            fleet.start(ready_timeout_s=240)
+            time.sleep(3)
+            t_a = time.time_ns()
+            time.sleep(phase_s)
+            t_b = time.time_ns()
+            consoles = [fleet.console(CONSOLE_HOST, "alice", t, duration_s=phase_s) for t in ATTACHED]
+            for c in consoles:
+                c.wait_for("attached", 60)
+            probe = subprocess.run(net.argv(CONSOLE_HOST, [sys.executable, "-m", "bench.fleet_probe", LOCAL, "alice",
+                                                           USERS["alice"], ",".join(TURRETS), str(probes)]),
+                                   capture_output=True, text=True, timeout=600)
+            out["round_trips"] = json.loads(probe.stdout) if probe.returncode == 0 else {"error": probe.stderr[-500:]}
+            summaries = [c.finish(timeout_s=phase_s + 60) for c in consoles]
+            t_c = time.time_ns()
+            out["consoles"] = summaries
+            # the cut
+            consoles = [fleet.console(CONSOLE_HOST, "alice", t) for t in ATTACHED]
+            for c in consoles:
+                c.wait_for("attached", 60)
+            time.sleep(3)
+            t_cut = time.monotonic()
+            t_cut_ns = time.time_ns()
+            net.cut(CONSOLE_HOST)
+            time.sleep(cut_s)
+            t_back = time.monotonic()
+            net.restore(CONSOLE_HOST)
+            cut = []
+            for t, c in zip(ATTACHED, consoles):
+                lost = next((tt for tt, ev in c.events if ev.get("event") == "link_lost" and tt >= t_cut), None)
+                back = c.wait_for("link_back", 60)
+                while back is not None and back[0] < t_back:
+                    back = c.wait_for("link_back", 60)
+                cut.append({"turret": t, "reported_s": None if lost is None else round(lost - t_cut, 3),
+                            "back_after_return_s": None if back is None else round(back[0] - t_back, 3)})
+                c.finish()
+            out["cut"] = cut
+            t_end = time.time_ns()
+        finally:
+            fleet.stop()
+        loops = {}
+        for name in TURRETS:
+            recs = _loop_records(fleet, name)
+            cycles = [r[1] for r in recs]
+            gaps = sum(1 for a, b in zip(cycles, cycles[1:]) if b != a + 1)
+            base, with_c = _window(recs, t_a, t_b), _window(recs, t_b, t_c)
+            cutw = _window(recs, t_cut_ns, t_cut_ns + int(cut_s * 1e9))
+            ratio = (with_c.get("lateness_p99_us") / base["lateness_p99_us"]
+                     if base.get("lateness_p99_us") and with_c.get("lateness_p99_us") else None)
+            loops[name] = {"no_console": base, "consoles": with_c, "p99_ratio": None if ratio is None else round(ratio, 3),
+                           "during_cut": cutw, "recording_gaps": gaps, "recorded_cycles": len(cycles)}
+        out["loops"] = loops
+    return out
+
+
+def table(r: dict) -> str:
+    if "skipped" in r:
+        return f"fleet benchmark skipped: {r['skipped']}"
+    lines = [f"4 turrets (t1 t2 on host 0, t3 t4 on host 2), consoles on host 1 through two routers; "
+             f"{r['phase_s']:g} s a phase, a {r['cut_s']:g} s cut"]
+    rt = r.get("round_trips", {})
+    for verb in ("status", "stop"):
+        v = rt.get(verb, {})
+        lines.append(f"  {verb:<7} round trip: p50 {v.get('p50_ms')} ms, p99 {v.get('p99_ms')} ms, max "
+                     f"{v.get('max_ms')} ms over {v.get('n')} ({v.get('failed')} failed)   goal p99 <= 5 ms")
+    for s in r.get("consoles", []):
+        lines.append(f"  console on {s.get('turret')}: samples {s.get('samples')}, cycles missing "
+                     f"{s.get('missing_cycles')}   goal 0")
+    for name, l in r.get("loops", {}).items():
+        lines.append(f"  {name}: lateness p99 {l['no_console'].get('lateness_p99_us')} µs alone, "
+                     f"{l['consoles'].get('lateness_p99_us')} µs with consoles (x{l['p99_ratio']}, goal <= 1.1); "
+                     f"missed cycles {l['no_console'].get('missed_cycles')} / {l['consoles'].get('missed_cycles')} / "
+                     f"{l['during_cut'].get('missed_cycles')} during the cut; recording gaps {l['recording_gaps']} "
+                     f"of {l['recorded_cycles']} cycles")
+    for c in r.get("cut", []):
+        lines.append(f"  cut, console on {c['turret']}: reported after {c['reported_s']} s (goal <= 1), back "
+                     f"{c['back_after_return_s']} s after the link's return (goal <= 2)")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.fleet", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--phase-s", type=float, default=20.0)
+    ap.add_argument("--cut-s", type=float, default=10.0)
+    ap.add_argument("--probes", type=int, default=200)
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args(argv)
+    r = run(a.phase_s, a.cut_s, a.probes)
+    print(json.dumps(r, indent=1) if a.json else table(r))
+    return 0 if "skipped" not in r else 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

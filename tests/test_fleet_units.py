@@ -1,0 +1,141 @@
+"""Issue 13's parts that need no network: the console watch, the console-lost action at the
+loop, the access table of a router (per-turret operators, trusted links) and the router's
+and daemon's configuration checks."""
+
+import json
+
+import pytest
+
+from drivers.protocol import catalogue
+from turretd.config.load import ConfigError, load_hil, load_router
+from turretd.config.schema import AccessConfig, BusConfig, HilConfig, LoopConfig, SimConfig
+from turretd.daemon import commands as C
+from turretd.daemon.lifecycle import ENABLED, IDLE, STOPPING
+from turretd.daemon.loop import Daemon
+from turretd.telemetry.console_link import ATTACHED_S, ConsoleWatch
+from turretd.telemetry.service import acl_rules
+
+
+def test_the_watch_acts_once_when_no_console_is_heard_and_rearms_on_the_next():
+    w = ConsoleWatch(2.0, "hold")
+    assert w.due(100.0) is None                       # nobody ever attached: never acts
+    for t in (0.0, 0.1, 0.2):
+        w.beat("a", t)
+    assert w.status(0.3)["attached"] == 1 and w.due(1.0) is None
+    assert w.status(0.2 + ATTACHED_S + 0.01)["attached"] == 0
+    assert w.due(2.1) is None                          # 1.9 s unheard
+    assert w.due(2.25) == pytest.approx(2.05) and w.actions == 1
+    assert w.due(10.0) is None                         # once, not again
+    w.beat("b", 11.0)
+    w.leave("b", 11.5)                                 # a clean leave starts the time at once
+    assert w.due(13.4) is None and w.due(13.5) == pytest.approx(2.0) and w.actions == 2
+    never = ConsoleWatch(None, "stop")
+    never.beat("a", 0.0)
+    assert never.due(1e6) is None
+
+
+class _Sink:
+    name = "sink"
+
+    def __init__(self):
+        from drivers.transports.base import TransportStats
+        self.stats = TransportStats()
+
+    def send(self, frame_id, data):
+        return True
+
+    def start(self, cb):
+        pass
+
+    def close(self):
+        pass
+
+
+@pytest.fixture()
+def daemon(geared):
+    cfg = HilConfig(turret=geared, bus=BusConfig(interface="virtual", channel="x"), loop=LoopConfig(),
+                    sim=SimConfig(hub=None))
+    d = Daemon(cfg, _Sink())
+    for k, ax in enumerate(d.axes):
+        ax.devices.encoder.on_frame(0.0, catalogue().for_axis("ENC_POS", k).pack((0.0, 0), 0))
+        ax.devices.gyro.on_frame(0.0, catalogue().for_axis("GYRO_RATE", k).pack((0.0, 0), 0))
+    d.arm_now()
+    return d
+
+
+def test_console_lost_holds_or_stops_and_no_client_can_send_it(daemon):
+    with pytest.raises(ValueError, match="unknown command 'console_lost'"):
+        C.parse("console_lost", json.dumps({"action": "stop", "lost_s": 1.0}).encode())
+    assert daemon.handle(C.ConsoleLost(action="stop", lost_s=3.0)) == {"ok": True, "action": "none"}
+    assert all(a.lifecycle.state == IDLE for a in daemon.axes)   # nothing enabled: nothing latched
+    az = daemon.by_name["az"]
+    assert daemon.handle(C.parse("enable", b'{"axis": "az"}'))["ok"]
+    assert daemon.handle(C.parse("rate", b'{"axis": "az", "rate_rad_s": 0.5}'))["ok"]
+    assert daemon.handle(C.ConsoleLost(action="hold", lost_s=3.0)) == {"ok": True, "action": "hold"}
+    assert az.lifecycle.state == ENABLED and az.generator.target_rate == 0.0   # the jog stops, the axis holds
+    assert daemon.handle(C.ConsoleLost(action="stop", lost_s=3.0)) == {"ok": True, "action": "stop"}
+    assert az.lifecycle.state == STOPPING and az.lifecycle.fault.code == "console_lost"
+
+
+def _rule_ids(rules, user):
+    subjects = {s["id"] for s in rules["subjects"] if user in s.get("usernames", [])}
+    return {r for p in rules["policies"] if subjects & set(p["subjects"]) for r in p["rules"]}
+
+
+def test_a_router_s_access_table_gives_each_user_its_turrets():
+    a = AccessConfig(users_file="u", operators=["alice"], observers=["bob"], turrets=["turret-t1"],
+                     turret_operators={"t1": ["carol"]}, cert_common_names_routers=["router-h1"])
+    rules = acl_rules(a)
+    by_id = {r["id"]: r for r in rules["rules"]}
+
+    def may_query(user, key):
+        import fnmatch
+        return any("query" in by_id[r]["messages"] and "ingress" in by_id[r]["flows"] and
+                   any(fnmatch.fnmatch(key, k.replace("**", "*")) for k in by_id[r]["key_exprs"])
+                   for r in _rule_ids(rules, user))
+    assert may_query("alice", "turret/t2/cmd/enable") and may_query("carol", "turret/t1/cmd/enable")
+    assert not may_query("carol", "turret/t2/cmd/enable") and may_query("carol", "turret/t2/cmd/status")
+    assert not may_query("bob", "turret/t1/cmd/enable") and may_query("bob", "turret/t1/cmd/status")
+    assert _rule_ids(rules, "turret-t1") == {"trusted"} and rules["default_permission"] == "deny"
+    routers = [s for s in rules["subjects"] if s.get("cert_common_names") == ["router-h1"]]
+    assert routers and any(routers[0]["id"] in p["subjects"] and p["rules"] == ["trusted"]
+                           for p in rules["policies"])
+
+
+def _write(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_router_and_daemon_credentials_and_tls_are_checked_with_their_key_paths(tmp_path):
+    _write(tmp_path, "users.txt", "alice:a\nbob:b\n")
+    _write(tmp_path, "pw", "secret\n")
+    bad = [('listen = ["tcp/127.0.0.1:7446", "tcp/10.0.0.5:7447"]\nallow_non_loopback = true\n', r"listen\[1\].*tls/"),
+           ('listen = ["tls/10.0.0.5:7447"]\nallow_non_loopback = true\n', r"listen\[0\].*\[tls\]"),
+           ('listen = ["tls/10.0.0.5:7447"]\nallow_non_loopback = true\n[tls]\nca = "ca.crt"\n'
+            'certificate = "c.crt"\nprivate_key = "k.key"\n', r"tls\.ca.*cannot read"),
+           ('user = "r1"\n', "password_file"),
+           ('password_file = "pw"\n', r"^[^:]*: user"),
+           ('user = "r1"\npassword_file = "nope"\n', r"password_file.*cannot read"),
+           ('[access]\nusers_file = "users.txt"\nturret_operators = { t1 = ["zed"] }\n',
+            r"access\.turret_operators\.t1\[0\].*'zed' is not in"),
+           ('[access]\nusers_file = "users.txt"\noperators = ["alice"]\nturret_operators = { t1 = ["alice"] }\n',
+            r"access\.turret_operators.*operators too"),
+           ('[access]\nusers_file = "users.txt"\nturret_operators = { "t/1" = ["bob"] }\n', "not a turret name")]
+    for text, needle in bad:
+        with pytest.raises(ConfigError, match=needle):
+            load_router(_write(tmp_path, "r.toml", text))
+    ok = load_router(_write(tmp_path, "r.toml", 'user = "r1"\npassword_file = "pw"\n[access]\nusers_file = '
+                            '"users.txt"\nturret_operators = { t1 = ["bob"] }\n'))
+    assert ok.password_file == str((tmp_path / "pw").resolve()) and ok.access.turret_operators == {"t1": ["bob"]}
+    from turretd.config.load import config_dir
+    hil = (config_dir() / "hil.toml").read_text().replace(
+        'turret = "geared-50kg"', f'turret = "{config_dir() / "turrets" / "geared-50kg.toml"}"')
+    with pytest.raises(ConfigError, match=r"zenoh\.password_file"):
+        load_hil(_write(tmp_path, "d.toml", hil + '\n[zenoh]\nuser = "turret-t1"\n'))
+    with pytest.raises(ConfigError, match=r"zenoh\.console_link\.lost_after_s"):
+        load_hil(_write(tmp_path, "d.toml", hil + '\n[zenoh.console_link]\nlost_after_s = 0.01\n'))
+    cfg = load_hil(_write(tmp_path, "d.toml", hil + '\n[zenoh]\nuser = "turret-t1"\npassword_file = "pw"\n'
+                          '[zenoh.console_link]\nlost_after_s = 5\naction = "stop"\n'))
+    assert cfg.zenoh.console_link.action == "stop" and cfg.zenoh.password_file.endswith("pw")
