@@ -47,6 +47,10 @@ def _loop_records(fleet: Fleet, name: str) -> list[tuple[int, int, float, int]]:
     return sorted(out)
 
 
+def _say(what: str) -> None:
+    print(f"bench.fleet: {what}", file=sys.stderr, flush=True)
+
+
 def _window(recs, t0_ns: int, t1_ns: int) -> dict:
     w = [r for r in recs if t0_ns <= r[0] < t1_ns]
     if not w:
@@ -64,11 +68,14 @@ def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200) -> dict:
     with tempfile.TemporaryDirectory() as tmp, ShipNet(3) as net:
         fleet = Fleet(net, tmp, TURRETS, lost_after_s=None)
         try:
+            _say("starting 3 routers, 4 simulators and 4 daemons")
             fleet.start(ready_timeout_s=240)
+            _say("phase 1: no console")
             time.sleep(3)
             t_a = time.time_ns()
             time.sleep(phase_s)
             t_b = time.time_ns()
+            _say("phase 2: three consoles, round trips")
             consoles = [fleet.console(CONSOLE_HOST, "alice", t, duration_s=phase_s) for t in ATTACHED]
             for c in consoles:
                 c.wait_for("attached", 60)
@@ -79,7 +86,7 @@ def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200) -> dict:
             summaries = [c.finish(timeout_s=phase_s + 60) for c in consoles]
             t_c = time.time_ns()
             out["consoles"] = summaries
-            # the cut
+            _say(f"phase 3: the console host's link cut for {cut_s:g} s")
             consoles = [fleet.console(CONSOLE_HOST, "alice", t) for t in ATTACHED]
             for c in consoles:
                 c.wait_for("attached", 60)
@@ -100,8 +107,8 @@ def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200) -> dict:
                             "back_after_return_s": None if back is None else round(back[0] - t_back, 3)})
                 c.finish()
             out["cut"] = cut
-            t_end = time.time_ns()
         finally:
+            _say("stopping")
             fleet.stop()
         loops = {}
         for name in TURRETS:

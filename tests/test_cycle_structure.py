@@ -72,7 +72,8 @@ def test_snapshots_come_every_tenth_of_a_second_without_commands():
 
 def test_every_verb_of_the_api_has_a_handler():
     handled = set(dispatch.TURRET_VERBS) | set(dispatch.AXIS_VERBS)
-    assert handled == set(C.VERBS)
+    assert handled == set(C.VERBS) | set(C.INTERNAL_VERBS)   # internal: the telemetry process's, no client's
+    assert not set(C.INTERNAL_VERBS) & set(C.VERBS)
 
 
 def test_an_unknown_axis_is_refused_by_name():

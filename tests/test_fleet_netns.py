@@ -6,7 +6,8 @@ wrong credentials do not connect; an observer commands nothing; an operator of t
 t1 and not t2; a router whose certificate the ship's CA did not sign joins nobody; a cut of
 the console host's link is reported by the console, the turret it was attached to takes its
 safe action (hold) once the console's heartbeat stops, the other turret (nobody attached)
-takes none, the console comes back by itself when the link does, no daemon faults, and the
+takes none, a command sent meanwhile gets a clear error, the console comes back by itself
+when the link does and when its router is killed and restarted, no daemon faults, and the
 recording on the turret's host has every cycle.
 
 Bounded (every wait has its limit; every process is stopped here). Skipped, with the reason,
@@ -93,6 +94,8 @@ def test_turrets_and_consoles_across_hosts(tmp_path):
             net.cut(1)
             lost = con.wait_for("link_lost", 10)
             assert lost is not None, "the console did not report the lost link"
+            r = fleet.cli(1, "alice", "status", "--turret", "t1", "--json")   # a command in flight: a clear error
+            assert r.returncode == 2 and "may be down" in r.stderr, r.stdout + r.stderr
             # t1 holds once the console's heartbeat has been unheard for lost_after_s: the
             # hold is announced and counted
             end = time.monotonic() + 20
@@ -106,6 +109,15 @@ def test_turrets_and_consoles_across_hosts(tmp_path):
             net.restore(1)
             back = con.wait_for("link_back", 60)
             assert back is not None, "the console did not come back by itself"
+            # the console's router dies and comes back: the console reconnects by itself
+            router = fleet.procs[1]
+            assert router.args[-1].endswith("router-h1.toml")
+            router.kill()
+            router.wait()
+            assert con.wait_for("link_lost", 10) is not None
+            from turretd.harness.hil_demo import wait_until_ready
+            wait_until_ready(fleet.popen(1, router.args[4:]), 60)
+            assert con.wait_for("link_back", 60) is not None, "the console did not reconnect to its router"
             summary = con.finish()
             assert summary["samples"]["az"] > 0 and summary["outages_s"], summary
             print(f"\nconsole: link lost reported {lost[0] - t_cut:.2f} s after the cut; "

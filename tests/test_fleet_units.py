@@ -139,3 +139,24 @@ def test_router_and_daemon_credentials_and_tls_are_checked_with_their_key_paths(
     cfg = load_hil(_write(tmp_path, "d.toml", hil + '\n[zenoh]\nuser = "turret-t1"\npassword_file = "pw"\n'
                           '[zenoh.console_link]\nlost_after_s = 5\naction = "stop"\n'))
     assert cfg.zenoh.console_link.action == "stop" and cfg.zenoh.password_file.endswith("pw")
+
+
+def test_every_command_has_each_option_once_and_names_its_turret():
+    """``--turret`` names the turret of a live command, except where it is the offline preset
+    (identify, tune, track, stabilise): there ``--name`` does. No option is declared twice
+    (click would take one silently)."""
+    import click
+
+    from turretd.cli.main import cli
+    ctx = click.Context(cli)
+    live = 0
+    for name in cli.list_commands(ctx):
+        cmd = cli.get_command(ctx, name)
+        opts = [o for p in cmd.params for o in getattr(p, "opts", [])]
+        assert len(opts) == len(set(opts)), (name, sorted(o for o in opts if opts.count(o) > 1))
+        if "--endpoint" in opts and "--offline" not in opts and name not in ("list", "router"):
+            live += 1
+            assert "--name" in opts, name
+            named = next(p for p in cmd.params if "--name" in getattr(p, "opts", []))
+            assert "--turret" in named.opts or "--turret" in opts, name
+    assert live >= 10

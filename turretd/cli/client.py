@@ -17,12 +17,16 @@ from ..errors import TurretdError
 from .options import ANGLE, DURATION
 
 
-def client_options(f):
+def client_options(f=None, *, turret_alias: bool = True):
+    """``turret_alias``: ``--turret`` names the turret too (not where ``--turret`` is the
+    offline preset: identify, tune, track, adapt)."""
+    if f is None:
+        return functools.partial(client_options, turret_alias=turret_alias)
     f = click.option("--user", default=None, help="user name where the daemon requires credentials "
                                                   "(default: $TURRETD_USER)")(f)
     f = click.option("--password-file", type=click.Path(dir_okay=False, exists=True), default=None,
                      help="file holding the password (default: $TURRETD_PASSWORD)")(f)
-    f = click.option("--name", "--turret", "name", default=None, envvar="TURRETD_NAME",
+    f = click.option("--name", *(["--turret"] if turret_alias else []), "name", default=None, envvar="TURRETD_NAME",
                      help="turret name (default: $TURRETD_NAME, else the one daemon that is alive)")(f)
     f = click.option("--endpoint", "endpoints", multiple=True,
                      help="daemon's Zenoh endpoint (default tcp/127.0.0.1:7447)")(f)

@@ -72,6 +72,8 @@ def console_cmd(endpoints, name, user, password_file, duration, quiet_after, no_
     except TurretdError as err:
         click.echo(f"turretd: error: {err}", err=True)
         sys.exit(2)
+    from ..signals import stop_on_signals
+    stop = stop_on_signals()   # SIGINT and SIGTERM end it with its summary, not an exception
     f = _Follow()
     token = None
     t0 = time.monotonic()
@@ -96,8 +98,7 @@ def console_cmd(endpoints, name, user, password_file, duration, quiet_after, no_
             f"console: {'attached to' if token else 'following'} turret {c.name}")
         lost_at = None
         next_line = t0 + 1.0
-        while duration is None or time.monotonic() - t0 < duration:
-            time.sleep(0.02)
+        while (duration is None or time.monotonic() - t0 < duration) and not stop.wait(0.02):
             now = time.monotonic()
             with f.lock:
                 last = f.last_rx
@@ -116,13 +117,14 @@ def console_cmd(endpoints, name, user, password_file, duration, quiet_after, no_
                     parts = [f"{a} {d['state']} {d['position_rad']:+.5f} rad" for a, d in sorted(f.latest.items())]
                 click.echo(f"console: {c.name}: " + ("; ".join(parts) or "no state yet"))
         sub.undeclare()
-    except KeyboardInterrupt:
-        pass
     finally:
         if token is not None:
             stop_beat.set()
-            token.delete()
-            token.undeclare()
+            try:   # the leave, at once (else the turret counts it gone after its heartbeat stops)
+                token.delete()
+                token.undeclare()
+            except Exception:
+                pass
         c.close()
     with f.lock:
         summary = {"event": "summary", "turret": c.name, "t_s": round(time.monotonic() - t0, 3),

@@ -26,7 +26,7 @@ from .options import DURATION, set_option, set_overrides
 @click.option("--resonance-search", "resonance_s", type=DURATION, default="6s", show_default=True,
               help="length of the resonance search before the main excitation (0s: none)")
 @set_option
-@client_options
+@client_options(turret_alias=False)
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object on stdout")
 @click.option("--plot", type=click.Path(dir_okay=False), default=None,
               help="save the Bode plot (measured and fitted) and the coherence as a PNG")

@@ -62,7 +62,7 @@ def _live(verb: str, payload: dict, endpoints, name, user, password_file, as_jso
               show_default=True, help="offline: the INS's samples as NMEA 2000 (angles and rates) or as "
                                       "NMEA 0183 $PASHR lines (angles only)")
 @_ship_options
-@client_options
+@client_options(turret_alias=False)
 def stabilise_cmd(offline, no_ff, ins_protocol, turret, sea_state, speed_kn, heading_deg, duration, seed, azimuth, elevation,
                   as_json, csv_path, sets, endpoints, name, user, password_file):
     """Hold the line of sight in inertial space. Live: the daemon holds the LOS it has now

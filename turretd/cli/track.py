@@ -33,7 +33,7 @@ from .options import DURATION, set_option
               help="a forced tracker dropout this long from the reference time (e.g. 0.5s)")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object on stdout")
 @set_option
-@client_options
+@client_options(turret_alias=False)
 def track_cmd(offline, turret, target, sea_state, speed_kn, heading_deg, duration, warmup, seed, dropout,
               as_json, sets, endpoints, name, user, password_file):
     """Track a target from the video tracker's reports. Live: the daemon follows the target

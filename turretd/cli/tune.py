@@ -27,7 +27,7 @@ from .options import ANGLE, DURATION, set_option, set_overrides
               help="fastest: design the rate loop for the most bandwidth the margins allow; keep: keep the "
                    "configured rate loop (its current noise) and design the position law on it")
 @set_option
-@client_options
+@client_options(turret_alias=False)
 @click.option("--apply", "apply_", is_flag=True, help="live: send the design to the daemon (the axis disabled, "
                                                      "the gains sent, enabled again), then measure a step with it")
 @click.option("--json", "as_json", is_flag=True, help="print one JSON object on stdout")

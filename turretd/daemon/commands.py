@@ -207,6 +207,7 @@ Command = Union[Status, Config, Enable, Disable, Move, Rate, Stop, Step, Gains, 
                 Point, Stabilise, Track, Joint, Excite]
 VERBS = ("status", "config", "enable", "disable", "move", "rate", "stop", "step", "gains",
          "clear_faults", "faults", "estop", "point", "stabilise", "track", "joint", "excite")
+INTERNAL_VERBS = ("console_lost",)   # sent by the telemetry process only: no query parses to them
 MAX_PAYLOAD = 4096
 STEP_IDLE_S = 5.0        # a step test's reply: given up after this long without a cycle from the loop,
 STEP_LAG_MAX_S = 60.0    # or this long after the step's end with the telemetry process still behind

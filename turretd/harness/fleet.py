@@ -191,9 +191,9 @@ class ConsoleProc:
                 return t, ev
 
     def finish(self, timeout_s: float = 30) -> dict:
-        """Stop it (SIGINT: it prints its summary) and return the summary."""
+        """Stop it (SIGTERM: it prints its summary) and return the summary."""
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
+            self.proc.send_signal(signal.SIGTERM)
         try:
             self.proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
@@ -202,4 +202,4 @@ class ConsoleProc:
         for _, ev in reversed(self.events):
             if ev.get("event") == "summary":
                 return ev
-        return {"error": self.proc.stderr.read()[-2000:]}
+        return {"error": f"no summary (exit {self.proc.returncode}): {self.proc.stderr.read()[-2000:]}"}

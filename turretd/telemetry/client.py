@@ -62,8 +62,9 @@ class Client:
             if reply.ok is not None:
                 return json.loads(reply.ok.payload.to_bytes())
             raise TurretdError(f"{verb}: error reply {reply.err.payload.to_bytes()!r}")
-        raise TurretdError(f"{verb}: no reply from turret {self.name!r} within {timeout:g} s"
-                           + (f" (user {self.user!r} may not be allowed to {verb}: access control drops "
+        raise TurretdError(f"{verb}: no reply from turret {self.name!r} within {timeout:g} s: the link to it "
+                           f"may be down (the command may still have been applied: ask status)"
+                           + (f", or user {self.user!r} may not be allowed to {verb} (access control drops "
                               f"what it denies)" if self.user else ""))
 
     def subscribe(self, key: str, callback):
