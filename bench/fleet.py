@@ -1,9 +1,9 @@
 """``python -m bench.fleet``: issue 13's goals, measured across network namespaces.
 
 Three hosts (namespaces on one bridged ship network), a router on each (mutual TLS between
-them, authentication and the access table on each), turrets t1 t2 on host 0 and t3 t4 on host
-2 (a simulator and a daemon each, recording), consoles on host 1: every path from a console
-to a turret goes through two routers. Phases, each beside its baseline in the same run:
+them, authentication and the access table on each), turrets t1, t3 on host 0 and t2, t4 on
+host 2 (a simulator and a daemon each, recording; ``--turrets``, the goal's 4 by default),
+consoles on host 1: every path from a console to a turret goes through two routers. Phases, each beside its baseline in the same run:
 
 1. **no console**: the turrets alone for ``--phase-s``; each turret's loop lateness p99 (from
    its own recording) is the baseline;
@@ -30,9 +30,12 @@ import time
 from turretd.harness.fleet import CLI, LOCAL, USERS, Fleet
 from turretd.harness.ship_net import ShipNet, unavailable
 
-TURRETS = {"t1": 0, "t2": 0, "t3": 2, "t4": 2}
 CONSOLE_HOST = 1
-ATTACHED = ("t1", "t3", "t4")
+
+
+def layout(n_turrets: int) -> dict[str, int]:
+    """t1, t2, … alternately on host 0 and host 2 (the consoles are on host 1)."""
+    return {f"t{k + 1}": 0 if k % 2 == 0 else 2 for k in range(n_turrets)}
 
 
 def _loop_records(fleet: Fleet, name: str) -> list[tuple[int, int, float, int]]:
@@ -60,15 +63,19 @@ def _window(recs, t0_ns: int, t1_ns: int) -> dict:
             "missed_cycles": w[-1][3] - w[0][3]}
 
 
-def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200) -> dict:
+def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200, n_turrets: int = 4,
+        n_consoles: int = 3) -> dict:
     reason = unavailable()
     if reason:
         return {"skipped": reason}
-    out: dict = {"turrets": TURRETS, "console_host": CONSOLE_HOST, "phase_s": phase_s, "cut_s": cut_s}
+    TURRETS = layout(n_turrets)
+    ATTACHED = [list(TURRETS)[k % n_turrets] for k in range(n_consoles)]
+    out: dict = {"turrets": TURRETS, "consoles_on": ATTACHED, "console_host": CONSOLE_HOST, "phase_s": phase_s,
+                 "cut_s": cut_s}
     with tempfile.TemporaryDirectory() as tmp, ShipNet(3) as net:
         fleet = Fleet(net, tmp, TURRETS, lost_after_s=None)
         try:
-            _say("starting 3 routers, 4 simulators and 4 daemons")
+            _say(f"starting 3 routers, {n_turrets} simulators and {n_turrets} daemons")
             fleet.start(ready_timeout_s=240)
             _say("phase 1: no console")
             time.sleep(3)
@@ -128,8 +135,8 @@ def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200) -> dict:
 def table(r: dict) -> str:
     if "skipped" in r:
         return f"fleet benchmark skipped: {r['skipped']}"
-    lines = [f"4 turrets (t1 t2 on host 0, t3 t4 on host 2), consoles on host 1 through two routers; "
-             f"{r['phase_s']:g} s a phase, a {r['cut_s']:g} s cut"]
+    lines = [f"{len(r['turrets'])} turrets {r['turrets']} (name: host), {len(r['consoles_on'])} consoles on host 1 "
+             f"(on {', '.join(r['consoles_on'])}) through two routers; {r['phase_s']:g} s a phase, a {r['cut_s']:g} s cut"]
     rt = r.get("round_trips", {})
     for verb in ("status", "stop"):
         v = rt.get(verb, {})
@@ -155,9 +162,11 @@ def main(argv=None) -> int:
     ap.add_argument("--phase-s", type=float, default=20.0)
     ap.add_argument("--cut-s", type=float, default=10.0)
     ap.add_argument("--probes", type=int, default=200)
+    ap.add_argument("--turrets", type=int, default=4, help="the goal's 4; this 2-core machine saturates beyond 2")
+    ap.add_argument("--consoles", type=int, default=3)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    r = run(a.phase_s, a.cut_s, a.probes)
+    r = run(a.phase_s, a.cut_s, a.probes, a.turrets, a.consoles)
     print(json.dumps(r, indent=1) if a.json else table(r))
     return 0 if "skipped" not in r else 2
 

@@ -1,6 +1,6 @@
 """Run on a console host by ``bench/fleet.py``: round trips through the routers, with the
 turretd client (one session, as a console keeps one): ``status`` and ``stop`` (a command the
-loop applies at its next cycle) to every turret named, ``--n`` each. Prints one JSON object."""
+loop applies at its next cycle) to every turret named, ``--n`` each (az enabled first, so a ``stop`` is applied, not refused). Prints one JSON object."""
 
 import json
 import sys
@@ -9,12 +9,26 @@ import time
 from turretd.telemetry.client import Client
 
 
+WARMUP = 3       # status requests to each turret before the measured ones
+BUDGET_S = 60.0   # each verb's requests stop after this long (a starved machine answers slowly)
+
+
 def main(endpoint: str, user: str, password: str, names: list[str], n: int) -> None:
     c = Client([endpoint], names[0], user=user, password=password)
-    out = {}
+    out = {"enabled": {t: c.request_to(t, "enable", {"axis": "az"}, timeout=10.0).get("ok") for t in names}}
+    first = []   # the first requests of a session to each turret (routes being set up), reported apart
+    for t in names:
+        for _ in range(WARMUP):
+            t0 = time.perf_counter()
+            c.request_to(t, "status", timeout=10.0)
+            first.append(round(1e3 * (time.perf_counter() - t0), 3))
+    out["warmup_ms"] = first
     for verb in ("status", "stop"):
         times, failed = [], 0
+        end = time.monotonic() + BUDGET_S
         for k in range(n):
+            if time.monotonic() > end:
+                break
             name = names[k % len(names)]
             t0 = time.perf_counter()
             try:

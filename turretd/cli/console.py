@@ -22,13 +22,25 @@ import time
 import uuid
 
 import click
+import msgspec
 
 from ..errors import TurretdError
 from .client import _client, client_options
 
 
+class _Seq(msgspec.Struct):
+    """What the console needs of every state sample (the rest is decoded once a second)."""
+    axis: str
+    cycle: int = 0
+
+
+_decode_seq = msgspec.json.Decoder(_Seq).decode
+
+
 class _Follow:
-    """Per axis: samples, the last cycle, the cycles missing between samples."""
+    """Per axis: samples, the last cycle, the cycles missing between samples. At 1 kHz an
+    axis, the callback decodes two fields only: a console that falls behind reports a lost
+    link late."""
 
     def __init__(self):
         self.lock = threading.Lock()
@@ -39,19 +51,20 @@ class _Follow:
         self.latest: dict[str, dict] = {}
 
     def on_state(self, sample) -> None:
-        d = json.loads(sample.payload.to_bytes())
+        raw = sample.payload.to_bytes()
+        d = _decode_seq(raw)
         now = time.monotonic()
         with self.lock:
-            a = d["axis"]
+            a = d.axis
             self.samples[a] = self.samples.get(a, 0) + 1
             last = self.last_cycle.get(a)
-            cyc = d.get("cycle", 0)
+            cyc = d.cycle
             if last is not None and cyc > last + 1:
                 self.missing[a] = self.missing.get(a, 0) + cyc - last - 1
             self.last_cycle[a] = cyc
             self.missing.setdefault(a, 0)
             self.last_rx = now
-            self.latest[a] = d
+            self.latest[a] = raw
 
 
 @click.command("console", help="Attach to a turret: follow its axes, report link loss and return "
@@ -75,7 +88,7 @@ def console_cmd(endpoints, name, user, password_file, duration, quiet_after, no_
     from ..signals import stop_on_signals
     stop = stop_on_signals()   # SIGINT and SIGTERM end it with its summary, not an exception
     f = _Follow()
-    token = None
+    beat_pub = None
     t0 = time.monotonic()
     outages: list[float] = []
     try:
@@ -86,16 +99,16 @@ def console_cmd(endpoints, name, user, password_file, duration, quiet_after, no_
 
             from ..telemetry.console_link import BEAT_S
             cid = f"{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
-            token = c.session.declare_publisher(f"turret/{c.name}/console/{cid}",
+            beat_pub = c.session.declare_publisher(f"turret/{c.name}/console/{cid}",
                                                 congestion_control=zenoh.CongestionControl.DROP)
 
             def beat():
                 while not stop_beat.wait(BEAT_S):
-                    token.put(b"{}")
-            token.put(b"{}")
+                    beat_pub.put(b"{}")
+            beat_pub.put(b"{}")
             threading.Thread(target=beat, daemon=True).start()
-        say({"event": "attached" if token else "following", "turret": c.name, "t_s": 0.0},
-            f"console: {'attached to' if token else 'following'} turret {c.name}")
+        say({"event": "attached" if beat_pub else "following", "turret": c.name, "t_s": 0.0},
+            f"console: {'attached to' if beat_pub else 'following'} turret {c.name}")
         lost_at = None
         next_line = t0 + 1.0
         while (duration is None or time.monotonic() - t0 < duration) and not stop.wait(0.02):
@@ -114,15 +127,16 @@ def console_cmd(endpoints, name, user, password_file, duration, quiet_after, no_
             if now >= next_line and not as_json:
                 next_line += 1.0
                 with f.lock:
-                    parts = [f"{a} {d['state']} {d['position_rad']:+.5f} rad" for a, d in sorted(f.latest.items())]
+                    latest = {a: json.loads(raw) for a, raw in f.latest.items()}
+                parts = [f"{a} {d['state']} {d['position_rad']:+.5f} rad" for a, d in sorted(latest.items())]
                 click.echo(f"console: {c.name}: " + ("; ".join(parts) or "no state yet"))
         sub.undeclare()
     finally:
-        if token is not None:
+        if beat_pub is not None:
             stop_beat.set()
             try:   # the leave, at once (else the turret counts it gone after its heartbeat stops)
-                token.delete()
-                token.undeclare()
+                beat_pub.delete()
+                beat_pub.undeclare()
             except Exception:
                 pass
         c.close()
