@@ -43,6 +43,8 @@ def main(endpoint: str, user: str, password: str, names: list[str], n: int) -> N
         times.sort()
         q = lambda p: round(times[min(len(times) - 1, int(p * len(times)))], 3) if times else None
         out[verb] = {"n": len(times), "failed": failed, "p50_ms": q(0.5), "p99_ms": q(0.99), "max_ms": q(1.0)}
+    for t in names:
+        c.request_to(t, "disable", {"axis": "az"}, timeout=10.0)
     c.close()
     print(json.dumps(out))
 

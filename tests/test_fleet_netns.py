@@ -12,11 +12,12 @@ recording on the turret's host has every cycle.
 
 Bounded (every wait has its limit; every process is stopped here). Skipped, with the reason,
 where network namespaces cannot be made (not root, no iproute2). The figures of the goals
-(round trips, drops, lateness, recovery time) are the fleet benchmark's (``python -m bench
-fleet``), not asserted here.
+(round trips, drops, lateness, recovery time) are the fleet benchmark's (``python -m
+bench.fleet``), not asserted here.
 """
 
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -25,7 +26,7 @@ import pytest
 
 from turretd.harness.ship_net import ShipNet, make_tls, unavailable
 
-REASON = unavailable()
+REASON = unavailable() or (None if shutil.which("openssl") else "no openssl (the routers' certificates)")
 pytestmark = pytest.mark.skipif(REASON is not None, reason=f"no network namespaces here: {REASON}")
 
 
@@ -36,13 +37,19 @@ def _status(fleet, host, user, turret):
 
 
 def _rogue_router(fleet, net, tmp_path):
-    """A router on host 1 with a certificate of another CA, linking to host 0's router."""
-    from turretd.harness.fleet import CLI, LINK_PORT
+    """Host 1's router again, its credentials and access table and all, but its certificate
+    (the same common name) signed by another CA, linking to host 0's router: the CA is the
+    only difference."""
+    from turretd.harness.fleet import CLI
     tls = make_tls(tmp_path / "rogue-tls", {"router-h1": net.address(1)})["router-h1"]
+    real = (fleet.dir / "router-h1.toml").read_text()
+    head, _, rest = real.partition("[tls]\n")
+    head = head.replace(f'"tls/{net.address(1)}:7447"', '"tcp/127.0.0.1:7456"', 1)   # no second listener there
+    head = head.replace('["tcp/127.0.0.1:7446", ', "[", 1)
+    access = rest[rest.index("[access]"):]
     toml = tmp_path / "rogue.toml"
-    toml.write_text("\n".join([
-        'listen = ["tcp/127.0.0.1:7456"]', f'connect = ["tls/{net.address(0)}:{LINK_PORT}"]',
-        "allow_non_loopback = true", "[tls]", *(f"{k} = {json.dumps(v)}" for k, v in tls.items()), ""]))
+    toml.write_text(head + "[tls]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in tls.items()) + access)
+    assert 'listen = ["tcp/127.0.0.1:7456"]' in toml.read_text() and "user = " in toml.read_text()
     from turretd.harness.hil_demo import wait_until_ready
     p = fleet.popen(1, [*CLI, "router", "--config", str(toml)])
     wait_until_ready(p, 60)
@@ -77,8 +84,9 @@ def test_turrets_and_consoles_across_hosts(tmp_path):
             assert r.returncode == 0, r.stderr
             # TLS: a router whose certificate the ship's CA did not sign reaches no turret
             rogue = _rogue_router(fleet, net, tmp_path)
-            r = subprocess.run(net.argv(1, [*CLI, "list", "--json", "--endpoint", rogue]), capture_output=True,
-                               text=True, timeout=60)
+            r = subprocess.run(net.argv(1, [*CLI, "list", "--json", "--endpoint", rogue, "--user", "alice",
+                                            "--password-file", str(fleet.dir / "alice.pw")]),
+                               capture_output=True, text=True, timeout=60)
             assert r.returncode == 0 and json.loads(r.stdout)["turrets"] == [], r.stdout + r.stderr
 
             # a console on host 1 attached to t1 (on host 0); the console host's link is cut
@@ -90,6 +98,8 @@ def test_turrets_and_consoles_across_hosts(tmp_path):
                 time.sleep(0.5)
             assert _status(fleet, 0, "alice", "t2")["consoles"]["attached"] == 0
             missed0 = {t: _status(fleet, h, "alice", t)["loop"]["missed_cycles"] for t, h in (("t1", 0), ("t2", 2))}
+            r = fleet.cli(1, "alice", "rate", "--axis", "az", "--turret", "t1", "0.2rad")   # a jog: the hold must stop it
+            assert r.returncode == 0, r.stderr
             t_cut = time.monotonic()
             net.cut(1)
             lost = con.wait_for("link_lost", 10)
@@ -103,7 +113,12 @@ def test_turrets_and_consoles_across_hosts(tmp_path):
                 assert time.monotonic() < end, st["consoles"]
                 time.sleep(0.5)
             assert st["consoles"]["attached"] == 0 and st["axes"]["az"]["state"] == "enabled"
-            assert st["axes"]["az"]["fault"] is None
+            assert st["axes"]["az"]["fault"] is None and st["consoles"]["last_action"]["ok"]
+            assert st["consoles"]["last_action"]["action"] == "hold"
+            end = time.monotonic() + 10   # the jog decelerates to rest and holds
+            while abs((st := _status(fleet, 0, "alice", "t1"))["axes"]["az"]["rate_rad_s"]) > 0.02:
+                assert time.monotonic() < end, st["axes"]["az"]
+                time.sleep(0.5)
             t2 = _status(fleet, 2, "alice", "t2")
             assert t2["consoles"]["actions_taken"] == 0 and t2["axes"]["az"]["state"] == "enabled"
             net.restore(1)

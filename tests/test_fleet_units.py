@@ -83,7 +83,7 @@ def _rule_ids(rules, user):
 
 
 def test_a_router_s_access_table_gives_each_user_its_turrets():
-    a = AccessConfig(users_file="u", operators=["alice"], observers=["bob"], turrets=["turret-t1"],
+    a = AccessConfig(users_file="u", operators=["alice"], observers=["bob"], turrets={"t1": "turret-t1"},
                      turret_operators={"t1": ["carol"]}, cert_common_names_routers=["router-h1"])
     rules = acl_rules(a)
     by_id = {r["id"]: r for r in rules["rules"]}
@@ -96,7 +96,11 @@ def test_a_router_s_access_table_gives_each_user_its_turrets():
     assert may_query("alice", "turret/t2/cmd/enable") and may_query("carol", "turret/t1/cmd/enable")
     assert not may_query("carol", "turret/t2/cmd/enable") and may_query("carol", "turret/t2/cmd/status")
     assert not may_query("bob", "turret/t1/cmd/enable") and may_query("bob", "turret/t1/cmd/status")
-    assert _rule_ids(rules, "turret-t1") == {"trusted"} and rules["default_permission"] == "deny"
+    daemon_rules = _rule_ids(rules, "turret-t1")   # its own keys only: it cannot answer for another turret
+    assert [by_id[r]["key_exprs"] for r in daemon_rules] == [["turret/t1/**"]]
+    assert rules["default_permission"] == "deny"
+    assert not any("put" in by_id[r]["messages"] and any("/cmd/" in k for k in by_id[r]["key_exprs"])
+                   for r in _rule_ids(rules, "alice"))
     routers = [s for s in rules["subjects"] if s.get("cert_common_names") == ["router-h1"]]
     assert routers and any(routers[0]["id"] in p["subjects"] and p["rules"] == ["trusted"]
                            for p in rules["policies"])
@@ -122,7 +126,11 @@ def test_router_and_daemon_credentials_and_tls_are_checked_with_their_key_paths(
             r"access\.turret_operators\.t1\[0\].*'zed' is not in"),
            ('[access]\nusers_file = "users.txt"\noperators = ["alice"]\nturret_operators = { t1 = ["alice"] }\n',
             r"access\.turret_operators.*operators too"),
-           ('[access]\nusers_file = "users.txt"\nturret_operators = { "t/1" = ["bob"] }\n', "not a turret name")]
+           ('[access]\nusers_file = "users.txt"\nturret_operators = { "t/1" = ["bob"] }\n', "not a turret name"),
+           ('listen = ["tcp/127.0.0.1:7446", "tls/10.0.0.5:7447"]\nallow_non_loopback = true\n'
+            'tls = { ca = "pw", certificate = "pw", private_key = "pw" }\n', r"^[^:]*: access: .*without an access table"),
+           ('[access]\nusers_file = "users.txt"\noperators = ["alice"]\nturrets = { t1 = "zed" }\n',
+            r"access\.turrets\.t1.*'zed' is not in")]
     for text, needle in bad:
         with pytest.raises(ConfigError, match=needle):
             load_router(_write(tmp_path, "r.toml", text))
@@ -133,11 +141,13 @@ def test_router_and_daemon_credentials_and_tls_are_checked_with_their_key_paths(
     hil = (config_dir() / "hil.toml").read_text().replace(
         'turret = "geared-50kg"', f'turret = "{config_dir() / "turrets" / "geared-50kg.toml"}"')
     with pytest.raises(ConfigError, match=r"zenoh\.password_file"):
-        load_hil(_write(tmp_path, "d.toml", hil + '\n[zenoh]\nuser = "turret-t1"\n'))
+        load_hil(_write(tmp_path, "d.toml", hil + '\n[zenoh]\nuser = "turret-t1"\nlisten = []\n'))
+    with pytest.raises(ConfigError, match=r"zenoh\.listen.*listens nowhere"):   # it would skip the router's table
+        load_hil(_write(tmp_path, "d.toml", hil + '\n[zenoh]\nuser = "turret-t1"\npassword_file = "pw"\n'))
     with pytest.raises(ConfigError, match=r"zenoh\.console_link\.lost_after_s"):
-        load_hil(_write(tmp_path, "d.toml", hil + '\n[zenoh.console_link]\nlost_after_s = 0.01\n'))
+        load_hil(_write(tmp_path, "d.toml", hil + '\n[zenoh.console_link]\nlost_after_s = 0.2\n'))
     cfg = load_hil(_write(tmp_path, "d.toml", hil + '\n[zenoh]\nuser = "turret-t1"\npassword_file = "pw"\n'
-                          '[zenoh.console_link]\nlost_after_s = 5\naction = "stop"\n'))
+                          'listen = []\n[zenoh.console_link]\nlost_after_s = 5\naction = "stop"\n'))
     assert cfg.zenoh.console_link.action == "stop" and cfg.zenoh.password_file.endswith("pw")
 
 

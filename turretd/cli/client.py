@@ -19,7 +19,7 @@ from .options import ANGLE, DURATION
 
 def client_options(f=None, *, turret_alias: bool = True):
     """``turret_alias``: ``--turret`` names the turret too (not where ``--turret`` is the
-    offline preset: identify, tune, track, adapt)."""
+    offline preset: identify, tune, track, stabilise)."""
     if f is None:
         return functools.partial(client_options, turret_alias=turret_alias)
     f = click.option("--user", default=None, help="user name where the daemon requires credentials "
@@ -35,7 +35,8 @@ def client_options(f=None, *, turret_alias: bool = True):
 
 def _client(endpoints, name, user=None, password_file=None, discover=True):
     from ..telemetry.client import Client
-    password = open(password_file).read().strip() if password_file else None
+    from ..config.load import read_password
+    password = read_password(password_file)   # its first line, as the daemon and the router read theirs
     return Client(list(endpoints) or None, name, user=user, password=password, discover=discover)
 
 

@@ -103,14 +103,23 @@ def console_cmd(endpoints, name, user, password_file, duration, quiet_after, no_
                                                 congestion_control=zenoh.CongestionControl.DROP)
 
             def beat():
+                # Only while this console sees the turret: a console that has gone blind (its
+                # state stream silent, a one-way link) must not hold the turret from its action.
                 while not stop_beat.wait(BEAT_S):
-                    beat_pub.put(b"{}")
-            beat_pub.put(b"{}")
-            threading.Thread(target=beat, daemon=True).start()
+                    with f.lock:
+                        seeing = f.last_rx is not None and time.monotonic() - f.last_rx <= quiet_after
+                    if seeing:
+                        try:
+                            beat_pub.put(b"{}")
+                        except Exception as err:
+                            click.echo(f"turretd: console: heartbeat failed: {err}", err=True)
+            beater = threading.Thread(target=beat, daemon=True)
+            beater.start()
         say({"event": "attached" if beat_pub else "following", "turret": c.name, "t_s": 0.0},
             f"console: {'attached to' if beat_pub else 'following'} turret {c.name}")
         lost_at = None
         next_line = t0 + 1.0
+        check_at = t0 + 2.0 if beat_pub is not None else None   # does the turret hear us?
         while (duration is None or time.monotonic() - t0 < duration) and not stop.wait(0.02):
             now = time.monotonic()
             with f.lock:
@@ -124,6 +133,16 @@ def console_cmd(endpoints, name, user, password_file, duration, quiet_after, no_
                 say({"event": "link_back", "t_s": round(now - t0, 3), "outage_s": round(last - lost_at, 3)},
                     f"console: link to {c.name} back after {last - lost_at:.2f} s")
                 lost_at = None
+            if check_at is not None and now >= check_at:
+                check_at = None
+                try:
+                    heard = c.request("status", timeout=5.0).get("consoles", {}).get("attached", 0)
+                except TurretdError:
+                    heard = None
+                if not heard:
+                    say({"event": "not_heard", "t_s": round(now - t0, 3)},
+                        f"console: turret {c.name} does not hear this console (user {c.user!r} may not "
+                        f"operate it): its console_link safe action does not count this console")
             if now >= next_line and not as_json:
                 next_line += 1.0
                 with f.lock:
@@ -134,6 +153,7 @@ def console_cmd(endpoints, name, user, password_file, duration, quiet_after, no_
     finally:
         if beat_pub is not None:
             stop_beat.set()
+            beater.join(timeout=1.0)   # no beat after the leave
             try:   # the leave, at once (else the turret counts it gone after its heartbeat stops)
                 beat_pub.delete()
                 beat_pub.undeclare()

@@ -408,6 +408,10 @@ def _check_access(cfg, base: Path, source: str):
     """The users file exists and names every operator and observer; the roles do not
     overlap. Returns ``cfg`` with the users file's path made absolute."""
     z = cfg.zenoh
+    if z.user is not None and z.access is None and z.listen:
+        raise ConfigError("zenoh.listen", f"{z.listen[0]!r}: a daemon behind a router (zenoh.user) listens "
+                                          f"nowhere: its own endpoint would skip the router's access table; "
+                                          f"set listen = []", source)
     if z.user is not None and z.password_file is None:
         raise ConfigError("zenoh.password_file", f"user {z.user!r} without a password_file", source)
     if z.password_file is not None:
@@ -457,17 +461,23 @@ def checked_access(a, base: Path, source: str, key: str):
         if not sep or not user or not password:
             raise ConfigError(f"{key}.users_file", f"{users_path} line {k}: expected user:password", source)
         users.add(user)
-    for role in ("operators", "observers", "turrets"):
+    for role in ("operators", "observers"):
         for k, name in enumerate(getattr(a, role)):
             if name not in users:
                 raise ConfigError(f"{key}.{role}[{k}]", f"{name!r} is not in {users_path}", source)
+    for turret, name in a.turrets.items():
+        if not turret or any(c in turret for c in "/*$?#"):
+            raise ConfigError(f"{key}.turrets.{turret}", f"{turret!r} is not a turret name (turret/<name>/…)", source)
+        if name not in users:
+            raise ConfigError(f"{key}.turrets.{turret}", f"{name!r} is not in {users_path}", source)
     for turret, names in a.turret_operators.items():
         if not turret or any(c in turret for c in "/*$?#"):
-            raise ConfigError(f"{key}.turret_operators", f"{turret!r} is not a turret name (turret/<name>/…)", source)
+            raise ConfigError(f"{key}.turret_operators.{turret}", f"{turret!r} is not a turret name "
+                                                                  f"(turret/<name>/…)", source)
         for k, name in enumerate(names):
             if name not in users:
                 raise ConfigError(f"{key}.turret_operators.{turret}[{k}]", f"{name!r} is not in {users_path}", source)
-    roles = [("operators", set(a.operators)), ("observers", set(a.observers)), ("turrets", set(a.turrets)),
+    roles = [("operators", set(a.operators)), ("observers", set(a.observers)), ("turrets", set(a.turrets.values())),
              ("turret_operators", {n for names in a.turret_operators.values() for n in names})]
     for i, (role, names) in enumerate(roles):
         for other, others in roles[:i]:
@@ -517,6 +527,12 @@ def load_router(path: str | Path, listen: list[str] | None = None, connect: list
                 raise ConfigError(f"tls.{field_name}", f"cannot read {p}", src)
             tls[field_name] = str(p.resolve())
         cfg = msgspec.structs.replace(cfg, tls=msgspec.structs.replace(cfg.tls, **tls))
+    beyond = [ep for key in ("listen", "connect") for ep in getattr(cfg, key)
+              if not is_loopback(ep.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]"))]
+    if beyond and cfg.access is None:
+        raise ConfigError("access", f"{beyond[0]!r} links hosts, and the other routers trust this one's link: "
+                                    f"without an access table any process on this host could command every "
+                                    f"turret; give [access]", src)
     if cfg.user is not None and cfg.password_file is None:
         raise ConfigError("password_file", f"user {cfg.user!r} without a password_file", src)
     if cfg.password_file is not None:

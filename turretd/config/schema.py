@@ -661,7 +661,7 @@ class ConsoleLinkConfig(_Base, kw_only=True):
     daemon takes ``action`` and says so on the events channel. Short-lived CLI calls attach
     nothing and arm nothing."""
 
-    lost_after_s: _f(0.1, 3600, desc="the safe action after this long without an attached console; "
+    lost_after_s: _f(0.5, 3600, desc="the safe action after this long without an attached console; "
                                      "none = never [s]") | None = None
     action: _d(Literal["hold", "stop"], "hold: stop any motion and hold where the axis is; stop: "
                                         "the controlled stop, then de-energised [hold|stop]") = "hold"
@@ -709,8 +709,9 @@ class AccessConfig(_Base, kw_only=True):
     turret_operators: _d(dict[str, list[str]], "operators of some turrets only {turret name: [users]}: "
                                                "they command those and observe every other "
                                                "[table of user names]") = {}
-    turrets: _d(list[str], "where a router checks access: the daemons' users, which publish and answer "
-                           "on turret/** [user names in users_file]") = []
+    turrets: _d(dict[str, str], "where a router checks access: each daemon's user {turret name: user}, "
+                                "which publishes and answers on turret/<name>/** only [table of user "
+                                "names in users_file]") = {}
     cert_common_names_routers: _d(list[str], "where a router checks access: the other hosts' routers by "
                                              "their certificate (mutual TLS), which pass everything on "
                                              "turret/** [common names]") = []
@@ -718,13 +719,13 @@ class AccessConfig(_Base, kw_only=True):
 
 class TlsConfig(_Base, kw_only=True):
     """TLS on a router's links to the other hosts (``tls/`` endpoints): every router presents
-    its certificate, signed by the ship's CA, and checks the other's (mutual TLS)."""
+    its certificate, signed by the ship's CA, and checks the other's (mutual TLS, always: the
+    access table knows the other routers by their certificates' common names)."""
 
     ca: _d(str, "the CA that signs every router's certificate [path, relative to the file]")
     certificate: _d(str, "this router's certificate, its subjectAltName the address it listens on "
                          "[path, PEM]")
     private_key: _d(str, "its private key [path, PEM; readable by the service only]")
-    mutual: _d(bool, "require the other side's certificate too (mutual TLS) [flag]") = True
 
 
 class RouterConfig(_Base, kw_only=True):
@@ -741,10 +742,10 @@ class RouterConfig(_Base, kw_only=True):
     allow_non_loopback: _d(bool, "listen or connect beyond this machine [flag]; those endpoints "
                                  "must be tls/ with [tls]") = False
     tls: TlsConfig | None = None
-    lease_s: _f(0.5, 60, desc="a link that has heard nothing this long is closed, and the routers' "
-                             "routes through it withdrawn (Zenoh's lease; keep-alives 4 times as often) [s]") = 2.0
-    reconnect_s: _f(0.05, 10, desc="a lost link to another router is tried again this often, and a "
-                                  "try gives up after twice this [s]") = 0.5
+    lease_s: _f(0.5, 60, desc="Zenoh's lease: a link that has heard nothing this long is closed "
+                             "(keep-alives 4 times as often). A link that died while this router had "
+                             "data to send it is not closed so (eclipse-zenoh/zenoh#2718; README) [s]") = 2.0
+    reconnect_s: _f(0.05, 10, desc="a closed link to another router is tried again this often [s]") = 0.5
     user: _d(str | None, "this router's user toward the routers it connects to, where they check "
                          "access [user name]") = None
     password_file: _d(str | None, "that user's password, the file's first line [path]") = None

@@ -62,7 +62,7 @@ class Fleet:
                 "[tls]", *(f"{key} = {_toml(val)}" for key, val in tls.items()),
                 "[access]", f"users_file = {_toml(str(self.dir / 'users.txt'))}",
                 'operators = ["alice"]', 'observers = ["bob"]',
-                f"turrets = {_toml([f'turret-{t}' for t in turrets])}",
+                "turrets = { " + ", ".join(f'{t} = "turret-{t}"' for t in turrets) + " }",
                 f"cert_common_names_routers = {_toml(self.routers)}",
                 f"turret_operators = {{ {first} = [\"carol\"] }}", ""]))
         text = (config_dir() / "hil.toml").read_text().replace(

@@ -61,7 +61,9 @@ class Client:
         for reply in self.session.get(f"turret/{self.name}/cmd/{verb}", payload=body, timeout=timeout):
             if reply.ok is not None:
                 return json.loads(reply.ok.payload.to_bytes())
-            raise TurretdError(f"{verb}: error reply {reply.err.payload.to_bytes()!r}")
+            err = reply.err.payload.to_bytes()
+            if err != b"Timeout":   # Zenoh's own: a router's query timed out on the way (a link down)
+                raise TurretdError(f"{verb}: error reply {err!r}")
         raise TurretdError(f"{verb}: no reply from turret {self.name!r} within {timeout:g} s: the link to it "
                            f"may be down (the command may still have been applied: ask status)"
                            + (f", or user {self.user!r} may not be allowed to {verb} (access control drops "

@@ -29,6 +29,7 @@ class ConsoleWatch:
         self.last_heard = math.nan          # the last beat or leave of any console
         self.actions = 0                    # safe actions taken
         self.last_lost_s = math.nan         # how long they had been gone at the last action
+        self.last_reply: dict | None = None   # the loop's reply to the last action
 
     def beat(self, console: str, now: float) -> None:
         self.heard[console] = now
@@ -59,4 +60,5 @@ class ConsoleWatch:
         n = self.attached(now)
         gone = None if n or math.isnan(self.last_heard) else round(now - self.last_heard, 3)
         return {"attached": n, "lost_after_s": self.lost_after_s, "action": self.action,
-                "unheard_for_s": gone, "armed": self.armed, "actions_taken": self.actions}
+                "unheard_for_s": gone, "armed": self.armed, "actions_taken": self.actions,
+                "last_action": self.last_reply}

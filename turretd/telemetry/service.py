@@ -74,7 +74,7 @@ def zenoh_config(listen: list[str], connect: list[str], mode: str = "peer", user
     if tls is not None:
         for key, value in (("root_ca_certificate", tls.ca), ("listen_certificate", tls.certificate),
                            ("listen_private_key", tls.private_key), ("connect_certificate", tls.certificate),
-                           ("connect_private_key", tls.private_key), ("enable_mtls", tls.mutual)):
+                           ("connect_private_key", tls.private_key), ("enable_mtls", True)):
             c.insert_json5(f"transport/link/tls/{key}", json.dumps(value))
     for key, value in (extra or {}).items():
         c.insert_json5(key, json.dumps(value))
@@ -95,8 +95,9 @@ def acl_rules(access) -> dict:
     """Zenoh access control for the session that checks (a daemon's, or a router's): deny by
     default; observers watch, ask read-only questions and the payload schemas; operators also
     command; an operator of some turrets (``turret_operators``) commands those and observes the
-    rest; where a router checks, the daemons (``turrets``) and the other hosts' routers
-    (``cert_common_names_routers``) pass everything on ``turret/**``."""
+    rest; where a router checks, each daemon (``turrets``) passes everything on its own
+    ``turret/<name>/**`` and the other hosts' routers (``cert_common_names_routers``) on
+    ``turret/**``."""
     watch_in = {"id": "watch-in", "permission": "allow", "flows": ["ingress"],
                 "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
                 "key_exprs": ["turret/**"]}
@@ -104,15 +105,17 @@ def acl_rules(access) -> dict:
                  "messages": ["put", "delete", "reply", "liveliness_token"], "key_exprs": ["turret/**"]}
     ask = {"id": "ask", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
            "key_exprs": [f"turret/*/cmd/{v}" for v in READ_ONLY_VERBS]}
-    command = {"id": "command", "permission": "allow", "flows": ["ingress"], "messages": ["query", "put", "delete"],
-               "key_exprs": ["turret/*/cmd/**", "turret/*/console/*"]}   # commands, and a console's heartbeat
+    command = {"id": "command", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
+               "key_exprs": ["turret/*/cmd/**"]}
+    beat = {"id": "beat", "permission": "allow", "flows": ["ingress"], "messages": ["put", "delete"],
+            "key_exprs": ["turret/*/console/*"]}   # a console's heartbeat
     beat_out = {"id": "beat-out", "permission": "allow", "flows": ["egress"], "messages": ["declare_subscriber"],
                 "key_exprs": ["turret/*/console/*"]}   # a console's publisher learns the daemon hears its beat
     schema = {"id": "schema", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
               "key_exprs": ["turret/*/schema/**"]}
     trusted = {"id": "trusted", "permission": "allow", "flows": ["ingress", "egress"], "messages": list(ACL_MESSAGES),
                "key_exprs": ["turret/**"]}
-    rules = [watch_in, watch_out, ask, command, beat_out, schema, trusted]
+    rules = [watch_in, watch_out, ask, command, beat, beat_out, schema, trusted]
     subjects, policies = [], []
 
     def policy(role: str, rule_ids: list[str], users, cns=()) -> None:
@@ -126,16 +129,22 @@ def acl_rules(access) -> dict:
         if ids:
             policies.append({"id": role, "rules": rule_ids, "subjects": ids})
 
-    policy("operators", ["watch-in", "watch-out", "command", "beat-out", "schema"], access.operators,
+    policy("operators", ["watch-in", "watch-out", "command", "beat", "beat-out", "schema"], access.operators,
            access.cert_common_names_operators)
     policy("observers", ["watch-in", "watch-out", "ask", "schema"], access.observers,
            access.cert_common_names_observers)
     for k, (turret, users) in enumerate(sorted(access.turret_operators.items())):
-        rules.append({"id": f"command-{k}", "permission": "allow", "flows": ["ingress"],
-                      "messages": ["query", "put", "delete"],
-                      "key_exprs": [f"turret/{turret}/cmd/**", f"turret/{turret}/console/*"]})
-        policy(f"operators-of-{k}", ["watch-in", "watch-out", "ask", "schema", "beat-out", f"command-{k}"], users)
-    policy("links", ["trusted"], access.turrets, access.cert_common_names_routers)
+        rules.append({"id": f"command-{k}", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
+                      "key_exprs": [f"turret/{turret}/cmd/**"]})
+        rules.append({"id": f"beat-{k}", "permission": "allow", "flows": ["ingress"], "messages": ["put", "delete"],
+                      "key_exprs": [f"turret/{turret}/console/*"]})
+        policy(f"operators-of-{k}", ["watch-in", "watch-out", "ask", "schema", "beat-out", f"command-{k}",
+                                     f"beat-{k}"], users)
+    for k, (turret, user) in enumerate(sorted(access.turrets.items())):   # a daemon: its own keys only
+        rules.append({"id": f"daemon-{k}", "permission": "allow", "flows": ["ingress", "egress"],
+                      "messages": list(ACL_MESSAGES), "key_exprs": [f"turret/{turret}/**"]})
+        policy(f"daemon-{k}", [f"daemon-{k}"], [user])
+    policy("routers", ["trusted"], (), access.cert_common_names_routers)
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 
@@ -264,6 +273,7 @@ class TelemetryService:
         link = cfg.zenoh.console_link
         self.consoles = ConsoleWatch(link.lost_after_s, link.action)   # under _consoles_lock
         self._consoles_lock = threading.Lock()
+        self._console_pending = threading.Event()   # a safe action on its way to the loop
         self.recorder = (Recorder(cfg.recording.directory, self.name, msgspec.to_builtins(cfg),
                                   cfg.recording.flush_interval_s, cfg.recording.max_file_bytes,
                                   cfg.recording.max_file_s, cfg.recording.max_directory_bytes,
@@ -325,9 +335,24 @@ class TelemetryService:
         its reply, and the loop announces it on the events channel)."""
         with self._consoles_lock:
             gone = self.consoles.due(time.monotonic())
-        if gone is not None:
-            cmd = C.ConsoleLost(action=self.consoles.action, lost_s=gone)
-            threading.Thread(target=self.request, args=(cmd,), name="console-lost", daemon=True).start()
+        if gone is not None and not self._console_pending.is_set():
+            self._console_pending.set()
+            threading.Thread(target=self._console_lost, args=(gone,), name="console-lost", daemon=True).start()
+
+    def _console_lost(self, gone: float) -> None:
+        """Send the safe action to the loop; its reply goes in ``status.consoles.last_action``.
+        Not applied (a refusal, no answer): the watch is armed again, to try at the next tick."""
+        try:
+            reply = self.request(C.ConsoleLost(action=self.consoles.action, lost_s=gone))
+        except Exception as err:
+            reply = C.refuse(f"internal error: {type(err).__name__}: {err}")
+        finally:
+            self._console_pending.clear()
+        with self._consoles_lock:
+            self.consoles.last_reply = reply
+            if not reply.get("ok"):
+                self.consoles.armed = True
+                self.consoles.actions -= 1
 
     def _on_schema(self, query) -> None:
         """``schema/command``: the requests, with every field's range; ``schema/command_log``
