@@ -64,15 +64,19 @@ def _window(recs, t0_ns: int, t1_ns: int) -> dict:
 
 
 def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200, n_turrets: int = 4,
-        n_consoles: int = 3) -> dict:
+        n_consoles: int = 3, tcp_retries2: int | None = None) -> dict:
+    """``tcp_retries2``: the hosts' net.ipv4.tcp_retries2 (None: the kernel's, 15): how many
+    retransmissions before TCP gives a silent connection up."""
     reason = unavailable()
     if reason:
         return {"skipped": reason}
     TURRETS = layout(n_turrets)
     ATTACHED = [list(TURRETS)[k % n_turrets] for k in range(n_consoles)]
     out: dict = {"turrets": TURRETS, "consoles_on": ATTACHED, "console_host": CONSOLE_HOST, "phase_s": phase_s,
-                 "cut_s": cut_s}
+                 "cut_s": cut_s, "tcp_retries2": tcp_retries2}
     with tempfile.TemporaryDirectory() as tmp, ShipNet(3) as net:
+        if tcp_retries2 is not None:
+            net.sysctl("net.ipv4.tcp_retries2", str(tcp_retries2))
         fleet = Fleet(net, tmp, TURRETS, lost_after_s=None)
         try:
             _say(f"starting 3 routers, {n_turrets} simulators and {n_turrets} daemons")
@@ -136,7 +140,8 @@ def table(r: dict) -> str:
     if "skipped" in r:
         return f"fleet benchmark skipped: {r['skipped']}"
     lines = [f"{len(r['turrets'])} turrets {r['turrets']} (name: host), {len(r['consoles_on'])} consoles on host 1 "
-             f"(on {', '.join(r['consoles_on'])}) through two routers; {r['phase_s']:g} s a phase, a {r['cut_s']:g} s cut"]
+             f"(on {', '.join(r['consoles_on'])}) through two routers; {r['phase_s']:g} s a phase, a {r['cut_s']:g} s cut; tcp_retries2 "
+             f"{r.get('tcp_retries2') or 'the kernel default'}"]
     rt = r.get("round_trips", {})
     for verb in ("status", "stop"):
         v = rt.get(verb, {})
@@ -164,9 +169,11 @@ def main(argv=None) -> int:
     ap.add_argument("--probes", type=int, default=200)
     ap.add_argument("--turrets", type=int, default=4, help="the goal's 4; this 2-core machine saturates beyond 2")
     ap.add_argument("--consoles", type=int, default=3)
+    ap.add_argument("--tcp-retries2", type=int, default=None,
+                    help="the hosts' net.ipv4.tcp_retries2 (default: the kernel's)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    r = run(a.phase_s, a.cut_s, a.probes, a.turrets, a.consoles)
+    r = run(a.phase_s, a.cut_s, a.probes, a.turrets, a.consoles, a.tcp_retries2)
     print(json.dumps(r, indent=1) if a.json else table(r))
     return 0 if "skipped" not in r else 2
 

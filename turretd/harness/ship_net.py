@@ -77,6 +77,12 @@ class ShipNet:
         """``argv`` run on host ``k`` (``ip netns exec`` execs it: signals reach it directly)."""
         return ["ip", "netns", "exec", self.hosts[k], *argv]
 
+    def sysctl(self, key: str, value: str) -> None:
+        """A kernel setting on every host (per network namespace: net.ipv4.tcp_retries2, say)."""
+        for ns in self.hosts:
+            subprocess.run(["ip", "netns", "exec", ns, "sysctl", "-q", "-w", f"{key}={value}"], check=True,
+                           capture_output=True, timeout=20)
+
     def cut(self, k: int) -> None:
         """Host ``k`` off the ship network (its port on the bridge down)."""
         _ip("-n", self.ship, "link", "set", self.port(k), "down")
