@@ -32,7 +32,15 @@ def unavailable() -> str | None:
     r = _ip("netns", "add", probe, check=False)
     if r.returncode != 0:
         return f"`ip netns add` failed: {r.stderr.strip()}"
-    _ip("netns", "del", probe, check=False)
+    try:   # everything a ShipNet needs: a bridge, a veth pair, a process inside
+        for what, args in (("a bridge", ["-n", probe, "link", "add", "br0", "type", "bridge"]),
+                           ("a veth pair", ["-n", probe, "link", "add", "a0", "type", "veth", "peer", "name", "b0"]),
+                           ("a process in it", ["netns", "exec", probe, "true"])):
+            r = _ip(*args, check=False)
+            if r.returncode != 0:
+                return f"a network namespace without {what}: {r.stderr.strip() or r.returncode}"
+    finally:
+        _ip("netns", "del", probe, check=False)
     return None
 
 
