@@ -6,12 +6,10 @@ import json
 
 import pytest
 
-from drivers.protocol import catalogue
 from turretd.config.load import ConfigError, load_hil, load_router
-from turretd.config.schema import AccessConfig, BusConfig, HilConfig, LoopConfig, SimConfig
+from turretd.config.schema import AccessConfig
 from turretd.daemon import commands as C
 from turretd.daemon.lifecycle import ENABLED, IDLE, STOPPING
-from turretd.daemon.loop import Daemon
 from turretd.telemetry.console_link import ATTACHED_S, ConsoleWatch
 from turretd.telemetry.service import acl_rules
 
@@ -32,35 +30,6 @@ def test_the_watch_acts_once_when_no_console_is_heard_and_rearms_on_the_next():
     never = ConsoleWatch(None, "stop")
     never.beat("a", 0.0)
     assert never.due(1e6) is None
-
-
-class _Sink:
-    name = "sink"
-
-    def __init__(self):
-        from drivers.transports.base import TransportStats
-        self.stats = TransportStats()
-
-    def send(self, frame_id, data):
-        return True
-
-    def start(self, cb):
-        pass
-
-    def close(self):
-        pass
-
-
-@pytest.fixture()
-def daemon(geared):
-    cfg = HilConfig(turret=geared, bus=BusConfig(interface="virtual", channel="x"), loop=LoopConfig(),
-                    sim=SimConfig(hub=None))
-    d = Daemon(cfg, _Sink())
-    for k, ax in enumerate(d.axes):
-        ax.devices.encoder.on_frame(0.0, catalogue().for_axis("ENC_POS", k).pack((0.0, 0), 0))
-        ax.devices.gyro.on_frame(0.0, catalogue().for_axis("GYRO_RATE", k).pack((0.0, 0), 0))
-    d.arm_now()
-    return d
 
 
 def test_console_lost_holds_or_stops_and_no_client_can_send_it(daemon):

@@ -3,10 +3,8 @@
 import pytest
 
 from drivers.protocol import catalogue
-from turretd.config.schema import BusConfig, HilConfig, LoopConfig, SimConfig
 from turretd.daemon import commands as C
 from turretd.daemon.lifecycle import ENABLED, FAULT, IDLE, STARTING, Lifecycle
-from turretd.daemon.loop import Daemon
 
 
 def test_lifecycle_transitions_and_latching():
@@ -38,35 +36,6 @@ def test_bad_requests_are_refused_with_the_reason(verb, payload, needle):
     with pytest.raises(ValueError) as info:
         C.parse(verb, payload)
     assert needle in str(info.value)
-
-
-class _Sink:
-    name = "sink"
-
-    def __init__(self):
-        from drivers.transports.base import TransportStats
-        self.stats = TransportStats()
-
-    def send(self, frame_id, data):
-        return True
-
-    def start(self, cb):
-        pass
-
-    def close(self):
-        pass
-
-
-@pytest.fixture()
-def daemon(geared):
-    cfg = HilConfig(turret=geared, bus=BusConfig(interface="virtual", channel="x"), loop=LoopConfig(),
-                    sim=SimConfig(hub=None))
-    d = Daemon(cfg, _Sink())
-    for k, ax in enumerate(d.axes):
-        ax.devices.encoder.on_frame(0.0, catalogue().for_axis("ENC_POS", k).pack((0.0, 0), 0))
-        ax.devices.gyro.on_frame(0.0, catalogue().for_axis("GYRO_RATE", k).pack((0.0, 0), 0))
-    d.arm_now()
-    return d
 
 
 def ask(d, verb, **kw):

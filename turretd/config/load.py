@@ -254,6 +254,11 @@ def load_turret(name_or_path: str) -> TurretConfig:
     return load_turret_file(path)
 
 
+def endpoint_host(endpoint: str) -> str:
+    """The host of a Zenoh endpoint (``tcp/127.0.0.1:7447``, ``tls/[::1]:7447``)."""
+    return endpoint.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+
+
 def is_loopback(host: str | None) -> bool:
     """``host`` names this machine only (127.0.0.1, ::1, localhost)."""
     return host in LOOPBACK_HOSTS
@@ -290,7 +295,7 @@ def check_loopback(cfg, source: str | None) -> None:
                                          f"set allow_non_loopback = true to reach another machine", source)
     for key in ("listen", "connect"):
         for ep in getattr(cfg.zenoh, key):
-            host = ep.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
+            host = endpoint_host(ep)
             if not is_loopback(host):
                 raise ConfigError(f"zenoh.{key}", f"{ep!r} is not a loopback endpoint; set allow_non_loopback = true "
                                                   f"(and see the access-control set-up) to serve beyond this machine",
@@ -412,11 +417,7 @@ def _check_access(cfg, base: Path, source: str):
         raise ConfigError("zenoh.listen", f"{z.listen[0]!r}: a daemon behind a router (zenoh.user) listens "
                                           f"nowhere: its own endpoint would skip the router's access table; "
                                           f"set listen = []", source)
-    if z.user is not None and z.password_file is None:
-        raise ConfigError("zenoh.password_file", f"user {z.user!r} without a password_file", source)
-    if z.password_file is not None:
-        z = msgspec.structs.replace(z, password_file=str(checked_password(z.password_file, z.user, base, source,
-                                                                           "zenoh")))
+    z = msgspec.structs.replace(z, password_file=checked_credentials(z.user, z.password_file, base, source, "zenoh"))
     if z.access is not None:
         z = msgspec.structs.replace(z, access=checked_access(z.access, base, source, "zenoh.access"))
     return msgspec.structs.replace(cfg, zenoh=z)
@@ -426,10 +427,16 @@ def _path(p: str, base: Path) -> Path:
     return Path(p) if Path(p).is_absolute() else base / p
 
 
-def checked_password(password_file: str, user: str | None, base: Path, source: str, key: str) -> Path:
-    """``{key}.password_file`` readable, its first line a password, and ``{key}.user`` given."""
-    path = _path(password_file, base)
+def checked_credentials(user: str | None, password_file: str | None, base: Path, source: str,
+                        key: str) -> str | None:
+    """A session's ``user`` and ``password_file`` (at key path ``key``, "" for the top level)
+    given together, the file readable and its first line a password: the file's absolute path."""
     at = f"{key}." if key else ""
+    if user is not None and password_file is None:
+        raise ConfigError(f"{at}password_file", f"user {user!r} without a password_file", source)
+    if password_file is None:
+        return None
+    path = _path(password_file, base)
     if not user:
         raise ConfigError(f"{at}user", "a password_file without a user: name the user it is for", source)
     try:
@@ -438,7 +445,7 @@ def checked_password(password_file: str, user: str | None, base: Path, source: s
         raise ConfigError(f"{at}password_file", f"cannot read {path}: {err.strerror}", source) from None
     if not first.strip():
         raise ConfigError(f"{at}password_file", f"{path}: its first line (the password) is empty", source)
-    return path.resolve()
+    return str(path.resolve())
 
 
 def read_password(path: str | None) -> str | None:
@@ -503,22 +510,21 @@ def load_router(path: str | Path, listen: list[str] | None = None, connect: list
     if connect is not None:
         raw["connect"] = connect
     cfg = convert(raw, RouterConfig, src)
-    if not cfg.allow_non_loopback:
-        for key in ("listen", "connect"):
-            for k, ep in enumerate(getattr(cfg, key)):
-                host = ep.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
-                if not is_loopback(host):
-                    raise ConfigError(f"{key}[{k}]", f"{ep!r} is not a loopback endpoint; set allow_non_loopback = "
-                                                     f"true (with access control and TLS) to link hosts", src)
     if not cfg.listen:
         raise ConfigError("listen", "a router that listens nowhere serves nobody: give an endpoint", src)
-    for key in ("listen", "connect"):   # beyond this machine: TLS only
+    beyond = []   # the endpoints that link hosts: allowed, and TLS only
+    for key in ("listen", "connect"):
         for k, ep in enumerate(getattr(cfg, key)):
-            host = ep.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
-            if not is_loopback(host) and (not ep.startswith("tls/") or cfg.tls is None):
+            if is_loopback(endpoint_host(ep)):
+                continue
+            if not cfg.allow_non_loopback:
+                raise ConfigError(f"{key}[{k}]", f"{ep!r} is not a loopback endpoint; set allow_non_loopback = "
+                                                 f"true (with access control and TLS) to link hosts", src)
+            if not ep.startswith("tls/") or cfg.tls is None:
                 raise ConfigError(f"{key}[{k}]", f"{ep!r} leaves this machine: a link between hosts is tls/ "
                                                  f"with the [tls] table (the ship's CA, this router's "
                                                  f"certificate and key)", src)
+            beyond.append(ep)
     if cfg.tls is not None:
         tls = {}
         for field_name in ("ca", "certificate", "private_key"):
@@ -527,17 +533,12 @@ def load_router(path: str | Path, listen: list[str] | None = None, connect: list
                 raise ConfigError(f"tls.{field_name}", f"cannot read {p}", src)
             tls[field_name] = str(p.resolve())
         cfg = msgspec.structs.replace(cfg, tls=msgspec.structs.replace(cfg.tls, **tls))
-    beyond = [ep for key in ("listen", "connect") for ep in getattr(cfg, key)
-              if not is_loopback(ep.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]"))]
     if beyond and cfg.access is None:
         raise ConfigError("access", f"{beyond[0]!r} links hosts, and the other routers trust this one's link: "
                                     f"without an access table any process on this host could command every "
                                     f"turret; give [access]", src)
-    if cfg.user is not None and cfg.password_file is None:
-        raise ConfigError("password_file", f"user {cfg.user!r} without a password_file", src)
-    if cfg.password_file is not None:
-        cfg = msgspec.structs.replace(cfg, password_file=str(checked_password(cfg.password_file, cfg.user,
-                                                                               path.parent, src, "")))
+    cfg = msgspec.structs.replace(cfg, password_file=checked_credentials(cfg.user, cfg.password_file, path.parent,
+                                                                         src, ""))
     if cfg.access is not None:
         cfg = msgspec.structs.replace(cfg, access=checked_access(cfg.access, path.parent, src, "access"))
     return cfg
