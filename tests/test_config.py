@@ -182,3 +182,14 @@ def test_environment_overrides_the_file_and_bad_values_name_the_key():
     assert info.value.key_path == "loop.rate_hz" and "environment" in str(info.value)
     with pytest.raises(ConfigError, match="unknown field `colour`"):
         load_hil(path, {"TURRETD__LOOP__COLOUR": "red"})
+
+
+@pytest.mark.parametrize("table,path,reason", [
+    ("deck_rates_pull_hz = 10.0", "los.deck_rates_pull_hz", "not below a tenth of the INS's rate (100 Hz)"),
+    ("crossover_without_rates_rad_s = 0.0", "los.crossover_without_rates_rad_s", "Expected `float` >"),
+    ("slow_path = \"deck_filter\"", "los.slow_path", "Invalid enum value"),
+])
+def test_the_los_settings_are_checked_with_the_key_path(tmp_path, table, path, reason):
+    with pytest.raises(ConfigError) as info:
+        load_turret_file(_write(tmp_path, GOOD + f"\n[los]\n{table}\n"))
+    assert info.value.key_path == path and reason in info.value.reason, info.value

@@ -89,3 +89,33 @@ def test_frame_along_turns_the_frames_x_onto_the_estimate_by_the_smallest_rotati
     rel = np.array(r).T @ m           # the turn, in the frame: about an axis across x
     assert rel[2, 1] - rel[1, 2] == pytest.approx(0.0, abs=1e-15)
     assert np.array(frame_along(r, tuple(np.array(r)[:, 0]))) == pytest.approx(np.array(r), abs=1e-15)
+
+
+def test_the_slow_part_every_cycle_pulls_toward_the_frame_now_and_estimates_the_bias():
+    """``propagate(pull=True)`` (``los.slow_path = "deck_now"``): each cycle ``û`` turns by
+    ``crossover·dt`` of its disagreement with the frame's x now; a gyro bias is learned, and
+    the estimate stays on the geometric LOS (no history, no INS sample needed)."""
+    est = LosEstimator(300.0, 30.0)        # the bias's time constant: crossover/bias_gain = 10 s
+    el0 = 0.1
+    est.start(0.0, los_earth(0, 0, 0, 0.0, el0 + 1e-3), 0.0, el0)   # 1 mrad off at the start
+    rate = 0.05
+    for k in range(1, int(60.0 / DT)):
+        t = k * DT
+        el = el0 + rate * t
+        est.propagate(t, elevation_frame(0, 0, 0, 0.0, el), rate + 1e-3, 0.0, 0.0, 0.0, el, DT, pull=True)
+        if k == 20:      # 20 cycles at k·dt = 0.3: the start's error is 0.7^20 of itself
+            assert angle_between(est.u, los_earth(0, 0, 0, 0.0, el)) < 5e-6
+    assert est.bias_el == pytest.approx(1e-3, rel=0.01)
+    assert angle_between(est.u, los_earth(0, 0, 0, 0.0, el)) < 1e-7
+    assert est.corrections == int(60.0 / DT) - 1
+
+
+def test_the_samples_crossover_is_the_one_an_ins_sample_pulls_with():
+    est = LosEstimator(300.0, 0.0, sample_crossover_rad_s=15.0)
+    est.start(0.0, los_earth(0, 0, 0, 0.0, 1e-3), 0.0, 0.0)
+    r = elevation_frame(0, 0, 0, 0.0, 0.0)
+    for k in range(1, 11):
+        est.propagate(k * DT, r, 0.0, 0.0, 0.0, 0.0, 0.0, DT)
+    est.correct(0.0, 0, 0, 0, r)                  # the first sample only sets the time
+    est.correct(0.01, 0, 0, 0, r)                 # 10 ms later: 15·0.01 = 0.15 of the 1 mrad
+    assert angle_between(est.u, los_earth(0, 0, 0, 0.0, 0.0)) == pytest.approx(0.85e-3, rel=1e-6)

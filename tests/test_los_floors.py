@@ -48,6 +48,7 @@ def test_the_ins_floor_is_what_the_ins_noise_gives_through_the_filter():
 @pytest.mark.parametrize("preset", ["geared-50kg", "geared-50kg-fog"])
 def test_the_sensors_bound_is_the_least_sum_of_the_floors_over_every_crossover(preset):
     cfg = load_turret(preset)
+    cfg = msgspec.structs.replace(cfg, los=msgspec.structs.replace(cfg.los, slow_path="ins"))
     bound, k_best = estimate_bound(cfg, math.radians(10.0))
 
     def total(k):
@@ -58,18 +59,56 @@ def test_the_sensors_bound_is_the_least_sum_of_the_floors_over_every_crossover(p
     assert total(k_best) == pytest.approx(bound, rel=1e-9)
 
 
-def test_the_deck_filters_attitude_as_the_slow_path_beats_the_ins_samples_on_the_mems_turret():
-    """``los.slow_path = "deck_filter"``: the slow part compares the estimate with the deck
-    filter's attitude (the INS's attitude blended with its own, finer rates), so a high
-    crossover no longer lets the INS's attitude noise in, and the MEMS gimbal gyros carry only
-    the fastest part. Same seed and sea, 15 s in simulated time."""
+def test_the_deck_now_bound_is_the_deck_filters_least_floor_over_every_pull():
+    from turretd.analysis.los_run import deck_floor_rad
+    cfg = load_turret("geared-50kg")
+    bound, k_best = estimate_bound(cfg, math.radians(10.0))
+    assert k_best is None    # reached as the crossover grows: the deck filter's floor does not rise with it
+    grid = np.geomspace(0.01, 9.9, 600)
+    assert min(deck_floor_rad(cfg, f) for f in grid) == pytest.approx(bound, rel=1e-3)
+    assert ins_floor_rad(cfg) >= bound
+
+
+@pytest.mark.parametrize("pull_hz", [0.3, 1.0])
+def test_the_deck_filters_floor_is_what_the_ins_noise_gives_through_the_deck_filter(pull_hz):
+    """``los.slow_path = "deck_now"``: the deck filter blends the INS's angles (white σ a
+    sample) with its own rates (white σ_r a sample): on a still deck its angle errs by
+    ``√(σ²·g/2 + (σ_r·T)²/(2g))`` (docs/frames.md), ``deck_floor_rad`` being that, two axes."""
+    from turretd.analysis.los_run import deck_floor_rad
+    from turretd.control.deck_attitude import DeckAttitude
+    cfg = load_turret("geared-50kg")
+    ins = cfg.ins
+    sigma = math.hypot(ins.roll_pitch_noise_rad, ins.resolution_rad / math.sqrt(12.0))
+    deck = DeckAttitude(2.0, ins.rate_hz, pull_hz)
+    rng = np.random.default_rng(11)
+    t_ins = 1.0 / ins.rate_hz
+    out = []
+    for n in range(30000):
+        a = sigma * rng.standard_normal(3)
+        r = ins.rate_noise_rad_s * rng.standard_normal(3)
+        deck.update(n * t_ins, a[0], a[1], a[2], tuple(r))
+        out.append(deck.angles[0])
+    got = float(np.std(out[3000:]))
+    want = deck_floor_rad(msgspec.structs.replace(cfg, los=msgspec.structs.replace(
+        cfg.los, deck_rates_pull_hz=pull_hz))) / math.sqrt(2.0)
+    assert got == pytest.approx(want, rel=0.1), (got, want)
+
+
+def test_the_deck_now_slow_path_beats_the_ins_samples_on_the_mems_turret():
+    """The MEMS preset's ``los.slow_path = "deck_now"`` (the deck filter carried to now, every
+    cycle, at a high crossover: the gimbal gyros carry only the fastest part) against the
+    ``ins`` slow path at its best crossover for these sensors. Same seed and sea, 15 s in
+    simulated time."""
     from turretd.analysis.los_run import LosSpec, run_los
     from turretd.config.schema import ShipConfig
     cfg = msgspec.structs.replace(load_turret("geared-50kg"), seed=1,
                                   ship=ShipConfig(sea_state=5.5, speed_kn=18.0, heading_deg=135.0))
+    assert cfg.los.slow_path == "deck_now"
     spec = LosSpec("stabilise", duration_s=15.0)
-    ins = run_los(cfg, spec)["los_rms_urad"]
-    deck = run_los(msgspec.structs.replace(cfg, los=msgspec.structs.replace(
-        cfg.los, slow_path="deck_filter", crossover_rad_s=100.0)), spec)["los_rms_urad"]
-    print(f"15 s stabilised: {ins:.1f} µrad RMS with the INS samples, {deck:.1f} with the deck filter")
-    assert deck < 0.85 * ins, (deck, ins)
+    deck = run_los(cfg, spec)["los_rms_urad"]
+    samples = msgspec.structs.replace(cfg, los=msgspec.structs.replace(cfg.los, slow_path="ins"))
+    _, k_best = estimate_bound(samples, spec.elevation_rad)
+    ins = run_los(msgspec.structs.replace(samples, los=msgspec.structs.replace(
+        samples.los, crossover_rad_s=k_best)), spec)["los_rms_urad"]
+    print(f"15 s stabilised: {deck:.1f} µrad RMS with deck_now, {ins:.1f} with the INS samples at {k_best:.3g} rad/s")
+    assert deck < 0.8 * ins, (deck, ins)

@@ -109,14 +109,23 @@ def test_the_configuration_checks_the_line_and_its_device(tmp_path):
 
 def test_stabilised_through_pashr_as_through_nmea_2000():
     """The same sea and seed, the INS's samples through $PASHR lines and back (the daemon's
-    path for an NMEA 0183 INS: the angles only, no rates) or as NMEA 2000 gives them."""
+    path for an NMEA 0183 INS: the angles only, no rates) or as NMEA 2000 gives them, both on
+    the ``ins`` slow path; and the preset's ``deck_now`` path, which needs the INS's rates,
+    takes a sample without them that way, at its ``crossover_without_rates_rad_s``."""
+    import msgspec
+
     from turretd.analysis.los_run import LosSpec, stabilise_report
     from turretd.cli.los import offline_turret
-    cfg = offline_turret("geared-50kg", (), 5.5, 18.0, 135.0, 1)
+    preset = offline_turret("geared-50kg", (), 5.5, 18.0, 135.0, 1)
+    assert preset.los.slow_path == "deck_now"
+    cfg = msgspec.structs.replace(preset, los=msgspec.structs.replace(
+        preset.los, slow_path="ins", crossover_rad_s=preset.los.crossover_without_rates_rad_s))
     a = stabilise_report(cfg, LosSpec("stabilise", 12.0, warmup_s=5.0))
     b = stabilise_report(cfg, LosSpec("stabilise", 12.0, warmup_s=5.0, ins_protocol="nmea0183"))
-    print(a["los_rms_urad"], b["los_rms_urad"])   # pytest -s
+    c = stabilise_report(preset, LosSpec("stabilise", 12.0, warmup_s=5.0, ins_protocol="nmea0183"))
+    print(a["los_rms_urad"], b["los_rms_urad"], c["los_rms_urad"])   # pytest -s
     assert b["los_rms_urad"] < 1.25 * a["los_rms_urad"] and b["los_rms_urad"] < 0.01 * a["joint_mode_los_rms_urad"]
+    assert c["los_rms_urad"] == pytest.approx(b["los_rms_urad"], rel=1e-9)
 
 
 def test_the_daemon_takes_its_ins_from_the_simulators_nmea_line(tmp_path):

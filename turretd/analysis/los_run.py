@@ -22,6 +22,7 @@ import csv
 import math
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
 from drivers.protocol import DriveMode
@@ -88,21 +89,57 @@ def gyro_floor_rad(cfg: TurretConfig, elevation_rad: float) -> float:
     return math.hypot(n_el, n_az) / (2.0 * math.sqrt(k))
 
 
+def _ins_angle_sigma(ins: InsConfig) -> float:
+    """One INS angle's white error per sample: its noise and its quantisation's ``q/√12``."""
+    return math.hypot(ins.roll_pitch_noise_rad, ins.resolution_rad / math.sqrt(12.0))
+
+
 def ins_floor_rad(cfg: TurretConfig) -> float:
-    """The same from the INS's white noise and quantisation (per sample σ at interval T):
-    ``σ·√(k·T/2)`` per axis, two axes."""
+    """The LOS estimate's error from the INS, through the slow path in use (docs/frames.md).
+    ``los.slow_path = "ins"``: its white noise and quantisation (per sample σ at interval T)
+    through the low-pass, ``σ·√(k·T/2)`` per axis, two axes. ``"deck_now"``: the deck filter's
+    own error (:func:`deck_floor_rad`), which lies below the crossover and passes whole."""
+    if cfg.los.slow_path == "deck_now":
+        return deck_floor_rad(cfg)
     ins = cfg.ins or InsConfig()
-    sigma = math.hypot(ins.roll_pitch_noise_rad, ins.resolution_rad / math.sqrt(12.0))
-    return math.sqrt(2.0) * sigma * math.sqrt(cfg.los.crossover_rad_s / ins.rate_hz / 2.0)
+    return math.sqrt(2.0) * _ins_angle_sigma(ins) * math.sqrt(cfg.los.crossover_rad_s / ins.rate_hz / 2.0)
 
 
-def estimate_bound(cfg: TurretConfig, elevation_rad: float) -> tuple[float, float]:
-    """(the smallest LOS-estimate error the gimbal gyros and the INS's attitude allow through
-    this filter's structure [rad], the crossover that reaches it [rad/s]). The gyro floor falls
-    as A/√k, the INS floor rises as B·√k; their root-sum-square is least, √(2AB), at k = A/B.
-    For white gyro noise against white attitude noise this first-order filter is the
-    steady-state Kalman filter of those two signals (docs/frames.md), so no tuning of it does
-    better. An estimator that also fuses other signals (the INS's own rates) is not bound by it."""
+def deck_floor_rad(cfg: TurretConfig, pull_hz: float | None = None) -> float:
+    """The deck filter's attitude error with the INS's own rates, two axes: per angle the
+    first-order blend of the angles (σ a sample) and the rates (σ_r a sample, integrated over
+    the interval T), pulled by ``g = 1 − exp(−2π·pull·T)`` a sample:
+    ``√(σ²·g/2 + (σ_r·T)²/(2g))`` (``pull_hz``: None, ``los.deck_rates_pull_hz``)."""
+    ins = cfg.ins or InsConfig()
+    t = 1.0 / ins.rate_hz
+    g = 1.0 - math.exp(-2.0 * math.pi * (cfg.los.deck_rates_pull_hz if pull_hz is None else pull_hz) * t)
+    sigma, drift = _ins_angle_sigma(ins), ins.rate_noise_rad_s * t
+    return math.sqrt(2.0) * math.sqrt(sigma * sigma * g / 2.0 + drift * drift / (2.0 * g))
+
+
+def deck_best_pull_hz(cfg: TurretConfig) -> float:
+    """The pull at which :func:`deck_floor_rad` is least: ``g = σ_r·T/σ`` a sample (about
+    ``σ_r/σ`` rad/s)."""
+    ins = cfg.ins or InsConfig()
+    t = 1.0 / ins.rate_hz
+    g = min(ins.rate_noise_rad_s * t / _ins_angle_sigma(ins), 0.5)
+    return -math.log1p(-g) / (2.0 * math.pi * t)
+
+
+def estimate_bound(cfg: TurretConfig, elevation_rad: float) -> tuple[float, float | None]:
+    """(the smallest LOS-estimate error the sensors allow through this slow path's structure
+    [rad], the crossover that reaches it [rad/s]).
+
+    ``los.slow_path = "ins"``: the gyro floor falls as A/√k, the INS floor rises as B·√k;
+    their root-sum-square is least, √(2AB), at k = A/B. For white gyro noise against white
+    attitude noise this first-order filter is the steady-state Kalman filter of those two
+    signals (docs/frames.md), so no tuning of it does better.
+
+    ``"deck_now"``: the gyro floor falls with k and the deck filter's does not rise with it
+    (it lies below the crossover), so the bound is the deck filter's at its best pull, reached
+    as k grows without end (None)."""
+    if cfg.los.slow_path == "deck_now":
+        return deck_floor_rad(cfg, deck_best_pull_hz(cfg)), None
     k = cfg.los.crossover_rad_s
     a = gyro_floor_rad(cfg, elevation_rad) * math.sqrt(k)
     b = ins_floor_rad(cfg) / math.sqrt(k)
@@ -235,11 +272,19 @@ def stabilise_report(cfg: TurretConfig, spec: LosSpec, csv_path: str | None = No
     j = run_los(cfg, LosSpec(**{**spec.__dict__, "mode": "joint"}))
     r["joint_mode_los_rms_urad"] = j["los_rms_urad"]
     r["joint_mode_los_p99_urad"] = j["los_p99_urad"]
-    r["gyro_floor_urad"] = gyro_floor_rad(cfg, spec.elevation_rad) * 1e6
-    r["ins_floor_urad"] = ins_floor_rad(cfg) * 1e6
-    bound, k_best = estimate_bound(cfg, spec.elevation_rad)
-    r["estimate_bound_urad"] = bound * 1e6          # the best this filter gives, at any crossover
-    r["estimate_bound_crossover_rad_s"] = k_best
+    los = cfg.los
+    if los.slow_path == "deck_now" and spec.ins_protocol == "nmea0183":
+        # samples without rates: the estimate takes the ins path (LosLoop), at this crossover
+        los = msgspec.structs.replace(los, slow_path="ins", crossover_rad_s=(
+            los.crossover_without_rates_rad_s or los.crossover_rad_s))
+    eff = msgspec.structs.replace(cfg, los=los)
+    r["slow_path"] = los.slow_path
+    r["crossover_rad_s"] = los.crossover_rad_s
+    r["gyro_floor_urad"] = gyro_floor_rad(eff, spec.elevation_rad) * 1e6
+    r["ins_floor_urad"] = ins_floor_rad(eff) * 1e6
+    bound, k_best = estimate_bound(eff, spec.elevation_rad)
+    r["estimate_bound_urad"] = bound * 1e6          # the best this structure gives, at any crossover
+    r["estimate_bound_crossover_rad_s"] = k_best    # None: as the crossover grows (deck_now)
     r["turret"] = cfg.name
     r["seed"] = cfg.seed
     r["sea"] = sea_of(cfg)

@@ -90,8 +90,10 @@ def stabilise_cmd(offline, no_ff, ins_protocol, turret, sea_state, speed_kn, hea
     click.echo(f"LOS error after {r['measured_from_s']:g} s: stabilised {r['los_rms_urad']:.1f} µrad RMS "
                f"(p99 {r['los_p99_urad']:.1f}); joint mode {r['joint_mode_los_rms_urad']:.0f} µrad RMS; "
                f"gyro floor {r['gyro_floor_urad']:.1f} µrad, INS floor {r['ins_floor_urad']:.1f} µrad")
-    click.echo(f"the sensors' bound: {r['estimate_bound_urad']:.1f} µrad at a crossover of "
-               f"{r['estimate_bound_crossover_rad_s']:.3g} rad/s (this turret's: {cfg.los.crossover_rad_s:g})")
+    k_best = r["estimate_bound_crossover_rad_s"]
+    at = "as the crossover grows" if k_best is None else f"at a crossover of {k_best:.3g} rad/s"
+    click.echo(f"the sensors' bound through slow path {r['slow_path']}: {r['estimate_bound_urad']:.1f} µrad "
+               f"{at} (this run's: {r['crossover_rad_s']:g})")
 
 
 @click.option("--bearing", type=ANGLE, required=True, help="clockwise from true north (e.g. 045deg)")

@@ -16,7 +16,7 @@ from pathlib import Path
 import msgspec
 
 from ..errors import ConfigError
-from .schema import LOOPBACK_HOSTS, UNIT_DEVICE_KINDS, MotorConfig, TurretConfig
+from .schema import LOOPBACK_HOSTS, UNIT_DEVICE_KINDS, InsConfig, MotorConfig, TurretConfig
 
 _PATH = re.compile(r"at `\$(.*)`")
 
@@ -212,6 +212,10 @@ def _resolve(cfg: TurretConfig, source: str) -> TurretConfig:
     if cfg.tracking.coast_after_s > cfg.tracking.max_coast_s:
         raise ConfigError("tracking.coast_after_s", f"{cfg.tracking.coast_after_s} exceeds max_coast_s "
                                                     f"{cfg.tracking.max_coast_s}", source)
+    ins_hz = (cfg.ins or InsConfig()).rate_hz
+    if cfg.los.deck_rates_pull_hz >= ins_hz / 10:
+        raise ConfigError("los.deck_rates_pull_hz", f"{cfg.los.deck_rates_pull_hz:g} Hz is not below a tenth "
+                                                    f"of the INS's rate ({ins_hz:g} Hz)", source)
     return msgspec.structs.replace(cfg, axes=axes)
 
 

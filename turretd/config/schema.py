@@ -325,8 +325,9 @@ class LosConfig(_Base, kw_only=True):
     """Line-of-sight stabilisation: the LOS estimate (gyro fast, encoder + INS slow) and the
     limits of the earth-frame modes (docs/frames.md)."""
 
-    crossover_rad_s: _f(gt=0, hi=100, desc="complementary filter: the encoder+INS LOS pulls the "
-                        "gyro-integrated LOS at this rate; the gyro above it, the INS below [rad/s]") = 3.0
+    crossover_rad_s: _f(gt=0, hi=1000, desc="complementary filter: the encoder+INS LOS pulls the "
+                        "gyro-integrated LOS at this rate; the gyro above it, the INS below [rad/s]; "
+                        "a pull is at most the whole disagreement (crossover × interval ≤ 1)") = 3.0
     bias_gain_rad_s2: _f(0, 100, desc="complementary filter: rate of the gyro-bias estimate per "
                          "rad of LOS disagreement [1/s²]; 0: no bias estimate") = 0.5
     zenith_margin_rad: _f(gt=0, hi=0.5, desc="the earth-frame modes refuse a LOS within this angle "
@@ -336,12 +337,21 @@ class LosConfig(_Base, kw_only=True):
                          "rad of estimated LOS error [1/s]") = 40.0
     ki_per_sample: _f(0, 0.5, desc="LOS position loop: its Kalman+PI law's integral gain kI, per "
                                    "sample [1]") = 2e-4
-    slow_path: _d(Literal["ins", "deck_filter"], "complementary filter: what the slow part compares "
-                  "the estimate with: ins: the geometric LOS of each INS sample's own attitude; "
-                  "deck_filter: of the deck filter's attitude at that capture (the INS's attitude "
-                  "blended with its own rates, turretd/control/deck_attitude.py), quieter where the "
-                  "INS's rates are finer than its attitude; with it a high crossover (the gimbal "
-                  "gyros then carry only the fastest part) [choice]") = "ins"
+    slow_path: _d(Literal["ins", "deck_now"], "complementary filter: what the slow part compares "
+                  "the estimate with: ins: at each INS sample, the geometric LOS of that sample's "
+                  "attitude and the encoders at its capture time; deck_now: every cycle, the "
+                  "geometric LOS of the deck filter's attitude carried to now (the INS's angles "
+                  "blended with its own rates, turretd/control/deck_attitude.py) and the encoders "
+                  "now: for an INS whose rates are finer than the gimbal gyros, with a high "
+                  "crossover (the gyros then carry only the fastest part) [choice]") = "ins"
+    crossover_without_rates_rad_s: _f(gt=0, hi=1000, desc="with slow_path = deck_now: the crossover "
+                                      "of the ins slow path the estimate takes for an INS sample "
+                                      "without rates (NMEA 0183 $PASHR); none = crossover_rad_s "
+                                      "[rad/s]") | None = None
+    deck_rates_pull_hz: _f(gt=0, hi=10, desc="deck filter, with an INS that reports its rates: "
+                           "its angles follow those rates and are pulled toward the reported "
+                           "angles at this bandwidth; least error at σ_rate/σ_angle/2π "
+                           "(docs/frames.md) [Hz]; below a tenth of the INS's rate") = 2.0
     track_frame: _d(Literal["estimate", "geometric"], "the elevation frame a video tracker's report "
                     "is rebuilt in earth with: estimate: the INS+encoder frame turned onto the LOS "
                     "estimate (the gimbal gyros above the crossover: for gyros finer than the INS); "

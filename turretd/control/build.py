@@ -237,8 +237,9 @@ def build_los_loop(turret, az: AxisConfig, el: AxisConfig, rate_loops: tuple, pe
     from .los_loop import LosLoop
     ins, los = turret.ins or InsConfig(), turret.los
     return LosLoop(build_los_axis(az, los, period_s, rate_loops[0]), build_los_axis(el, los, period_s, rate_loops[1]),
-                   LosEstimator(los.crossover_rad_s, los.bias_gain_rad_s2),
-                   DeckAttitude(min(2.0, ins.rate_hz / 20.0), ins.rate_hz),
+                   LosEstimator(los.crossover_rad_s, los.bias_gain_rad_s2,
+                                sample_crossover_rad_s=los.crossover_without_rates_rad_s),
+                   DeckAttitude(min(2.0, ins.rate_hz / 20.0), ins.rate_hz, los.deck_rates_pull_hz),
                    (axis_rate_max_rad_s(az), axis_rate_max_rad_s(el)), los.zenith_margin_rad,
                    (friction_ff(az), friction_ff(el)) if feedforward else (None, None),
-                   (inertia_ff(az), inertia_ff(el)), los.slow_path == "deck_filter")
+                   (inertia_ff(az), inertia_ff(el)), los.slow_path == "deck_now")

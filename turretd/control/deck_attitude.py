@@ -10,8 +10,12 @@ acceleration, so the present attitude has no latency to the second order, and th
 body rates follow from :func:`turretd.control.frames.body_rates`. Heading is unwrapped.
 
 An INS that also reports its rates (measured by its own gyros) gives them directly: the
-angles then follow those rates and are pulled toward the reported angles at the
-bandwidth, and the accelerations are the rates' differences, low-passed at it. The LOS
+angles then follow those rates and are pulled toward the reported angles at
+``rates_pull_hz`` (``los.deck_rates_pull_hz``), and the accelerations are the rates'
+differences, low-passed at the bandwidth. The pull is a first-order complementary filter of
+two white noises, angle σ per sample and rate σ_r per sample at interval T: its error per
+angle is ``√(σ²·g/2 + (σ_r·T)²/(2g))`` for a pull of ``g = ω·T`` a sample, least, ``σ·√(σ_r·T/σ)``,
+at ``ω = σ_r/σ`` (docs/frames.md). The LOS
 estimate needs the deck's roll/pitch rate about the azimuth frame's x axis, which no gimbal
 gyro sees: the third-order tracker's rate from angles of 0.005° noise costs ~40 µrad of
 LOS at 10° elevation; the INS's own rates, a few µrad. Pure: no clock.
@@ -27,24 +31,31 @@ TAU = 2.0 * math.pi
 
 
 class DeckAttitude:
-    __slots__ = ("omega", "angles", "rates", "accels", "t_s", "samples")
+    __slots__ = ("omega", "omega_rates", "angles", "rates", "accels", "t_s", "samples", "with_rates")
 
-    def __init__(self, bandwidth_hz: float = 2.0, rate_hz: float = 100.0):
-        """``bandwidth_hz``: of the tracker at an INS of ``rate_hz``."""
-        if not (0 < bandwidth_hz < rate_hz / 10):
-            raise ValueError(f"bandwidth {bandwidth_hz} Hz must be within (0, {rate_hz / 10}) Hz "
-                             f"(a tenth of the INS's rate)")
+    def __init__(self, bandwidth_hz: float = 2.0, rate_hz: float = 100.0, rates_pull_hz: float | None = None):
+        """``bandwidth_hz``: of the tracker at an INS of ``rate_hz``; ``rates_pull_hz``: with
+        the INS's own rates, the angles' pull toward the reported ones (None: ``bandwidth_hz``)."""
+        for what, hz in (("bandwidth", bandwidth_hz), ("rates pull", rates_pull_hz)):
+            if hz is not None and not (0 < hz < rate_hz / 10):
+                raise ValueError(f"{what} {hz} Hz must be within (0, {rate_hz / 10}) Hz "
+                                 f"(a tenth of the INS's rate)")
         self.omega = TAU * bandwidth_hz
+        self.omega_rates = TAU * (bandwidth_hz if rates_pull_hz is None else rates_pull_hz)
         self.angles = [0.0, 0.0, 0.0]   # roll, pitch, yaw (unwrapped) at t_s
         self.rates = [0.0, 0.0, 0.0]    # their rates
         self.accels = [0.0, 0.0, 0.0]   # their accelerations
         self.t_s: float | None = None
         self.samples = 0
+        self.with_rates = False         # the last sample carried the INS's own rates
 
     def update(self, captured_s: float, roll: float, pitch: float, yaw: float,
                rates: tuple[float, float, float] | None = None) -> None:
         """One INS sample, as it was at ``captured_s`` (samples out of time order are ignored);
         ``rates``: its Euler rates (roll, pitch, heading) where it reports them."""
+        if self.t_s is not None and captured_s <= self.t_s:
+            return
+        self.with_rates = rates is not None
         if self.t_s is None:
             self.angles = [roll, pitch, yaw]
             if rates is not None:
@@ -76,12 +87,13 @@ class DeckAttitude:
         self.samples += 1
 
     def _with_rates(self, dt: float, z: tuple[float, float, float], rates) -> None:
-        g = 1.0 - math.exp(-self.omega * dt)
+        g = 1.0 - math.exp(-self.omega_rates * dt)     # the angles' pull
+        ga = 1.0 - math.exp(-self.omega * dt)          # the accelerations' low-pass
         ang, rat, acc = self.angles, self.rates, self.accels
         for k in range(3):
             pred = ang[k] + 0.5 * (rat[k] + rates[k]) * dt
             ang[k] = pred + g * (z[k] - pred)
-            acc[k] += g * ((rates[k] - rat[k]) / dt - acc[k])
+            acc[k] += ga * ((rates[k] - rat[k]) / dt - acc[k])
             rat[k] = rates[k]
 
     @property

@@ -62,13 +62,19 @@ def _normalised(v: Vec) -> Vec:
 
 
 class LosEstimator:
-    __slots__ = ("crossover", "bias_gain", "u", "bias_el", "bias_az", "history", "last_correction_s",
+    __slots__ = ("crossover", "sample_crossover", "bias_gain", "u", "bias_el", "bias_az", "history", "last_correction_s",
                  "corrections", "innovation", "last_rate")
 
-    def __init__(self, crossover_rad_s: float, bias_gain: float, history_cycles: int = 512):
-        if not crossover_rad_s > 0:
-            raise ValueError(f"crossover must be > 0, got {crossover_rad_s}")
+    def __init__(self, crossover_rad_s: float, bias_gain: float, history_cycles: int = 512,
+                 sample_crossover_rad_s: float | None = None):
+        """``crossover_rad_s``: of the slow part (every cycle with ``propagate(pull=True)``, else
+        at each INS sample); ``sample_crossover_rad_s``: at each INS sample (:meth:`correct`)
+        where it differs (None: the same)."""
+        for k in (crossover_rad_s, sample_crossover_rad_s):
+            if k is not None and not k > 0:
+                raise ValueError(f"crossover must be > 0, got {k}")
         self.crossover, self.bias_gain = crossover_rad_s, bias_gain
+        self.sample_crossover = crossover_rad_s if sample_crossover_rad_s is None else sample_crossover_rad_s
         self.u: Vec | None = None
         self.bias_el = self.bias_az = 0.0
         self.history: deque = deque(maxlen=history_cycles)   # (t, û, az, el)
@@ -84,9 +90,12 @@ class LosEstimator:
         self.history.append((t_s, self.u, az, el))
 
     def propagate(self, t_s: float, r: Mat, gyro_el: float, gyro_az: float, w_ax: float,
-                  az: float, el: float, dt: float) -> Vec:
+                  az: float, el: float, dt: float, pull: bool = False) -> Vec:
         """Turn ``û`` by this cycle's gyro rates; ``r`` the elevation frame now, ``w_ax`` the
-        azimuth frame's x rate (the deck's, from the INS). Returns ``û``."""
+        azimuth frame's x rate (the deck's, from the INS). ``pull``: then the slow part of this
+        cycle too, toward ``r``'s x (``los.slow_path = "deck_now"``: ``r`` from the deck filter
+        carried to now and the encoders now): ``û`` turns by ``min(crossover·dt, 1)`` of the
+        disagreement, the biases by ``−bias_gain·dt`` of it. Returns ``û``."""
         wy = gyro_el - self.bias_el
         wz = math.sin(el) * w_ax + math.cos(el) * (gyro_az - self.bias_az)
         d = apply(r, (0.0, wz, -wy))   # the LOS's rate of change (earth) now
@@ -98,8 +107,26 @@ class LosEstimator:
         h = 0.5 * dt
         u = self.u
         self.u = _normalised((u[0] + h * (p[0] + d[0]), u[1] + h * (p[1] + d[1]), u[2] + h * (p[2] + d[2])))
+        if pull:
+            ey, ez = small_angles(r, self.u)   # û seen from the geometric LOS now
+            self._pull(-ey, -ez, dt, r, el, self.crossover)
+            self.last_correction_s = t_s
+            self.corrections += 1
         self.history.append((t_s, self.u, az, el))
         return self.u
+
+    def _pull(self, dy: float, dz: float, span: float, r_now: Mat, el: float, crossover: float) -> None:
+        """Turn ``û`` by ``min(crossover·span, 1)`` of the disagreement (``dy``, ``dz``: the
+        rotation toward the geometric LOS, about the frame's y and z) and the biases by
+        ``−bias_gain·span`` of it."""
+        self.innovation = (dy, dz)
+        k = min(crossover * span, 1.0)
+        d = apply(r_now, (0.0, k * dz, -k * dy))
+        u = self.u
+        self.u = _normalised((u[0] + d[0], u[1] + d[1], u[2] + d[2]))
+        if self.bias_gain:
+            self.bias_el -= self.bias_gain * span * dy
+            self.bias_az -= self.bias_gain * span * dz * math.cos(el)
 
     def at(self, t_s: float):
         """The history entry nearest to ``t_s`` (None when older than the history)."""
@@ -123,21 +150,13 @@ class LosEstimator:
         _, u_then, az, el = then
         geo = elevation_frame(roll, pitch, yaw, az, el)
         ey, ez = small_angles(geo, u_then)   # û then, seen from the geometric LOS then
-        dy, dz = -ey, -ez                    # the pull toward the geometric LOS
-        self.innovation = (dy, dz)
+        self.innovation = (-ey, -ez)         # the pull toward the geometric LOS
         t_prev = self.last_correction_s
         self.last_correction_s = captured_s
         self.corrections += 1
         if t_prev is None or captured_s <= t_prev:
             return True
-        span = min(captured_s - t_prev, 0.5)
-        k = min(self.crossover * span, 1.0)
-        d = apply(r_now, (0.0, k * dz, -k * dy))
-        u = self.u
-        self.u = _normalised((u[0] + d[0], u[1] + d[1], u[2] + d[2]))
-        if self.bias_gain:
-            self.bias_el -= self.bias_gain * span * dy
-            self.bias_az -= self.bias_gain * span * dz * math.cos(el)
+        self._pull(-ey, -ez, min(captured_s - t_prev, 0.5), r_now, el, self.sample_crossover)
         return True
 
 

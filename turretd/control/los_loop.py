@@ -77,7 +77,7 @@ class InertiaFeedForward:
 
 
 class LosLoop:
-    __slots__ = ("az", "el", "estimator", "deck", "filtered_slow_path", "ff_az", "ff_el", "inertia_az", "inertia_el",
+    __slots__ = ("az", "el", "estimator", "deck", "slow_every_cycle", "ff_az", "ff_el", "inertia_az", "inertia_el",
                  "rate_max_az", "rate_max_el", "cos_floor", "error", "rates", "references", "target",
                  "target_rate", "target_accel", "accelerations", "frame")
 
@@ -85,14 +85,17 @@ class LosLoop:
                  deck: DeckAttitude, rate_max: tuple[float, float], zenith_margin_rad: float,
                  ff: tuple[FrictionFeedForward | None, FrictionFeedForward | None] = (None, None),
                  inertia: tuple[InertiaFeedForward | None, InertiaFeedForward | None] = (None, None),
-                 filtered_slow_path: bool = False):
-        """``filtered_slow_path``: the estimate's slow part compares it with the deck filter's
-        attitude at each INS capture instead of the sample's own (``los.slow_path``)."""
+                 slow_every_cycle: bool = False):
+        """``slow_every_cycle`` (``los.slow_path = "deck_now"``): the estimate's slow part runs
+        every cycle, toward the geometric LOS of the deck filter's attitude carried to now and
+        the encoders now, instead of at each INS sample toward that sample's own attitude —
+        while the INS reports its rates: a sample without them (NMEA 0183 ``$PASHR``) is taken
+        the ``ins`` way, at the estimator's sample crossover (``los.crossover_without_rates_rad_s``)."""
         if az.rate_loop is None or el.rate_loop is None:
             raise ValueError("the LOS loop runs on the axes' rate loops: both need the cascade structure")
         self.az, self.el = az, el
         self.estimator, self.deck = estimator, deck
-        self.filtered_slow_path = filtered_slow_path
+        self.slow_every_cycle = slow_every_cycle
         self.ff_az, self.ff_el = ff
         self.inertia_az, self.inertia_el = inertia
         self.rate_max_az, self.rate_max_el = rate_max
@@ -127,9 +130,7 @@ class LosLoop:
         """An INS sample (``rates``: its Euler rates, where it reports them): the deck's
         attitude filter and the LOS estimate's slow correction."""
         self.deck.update(captured_s, roll, pitch, yaw, rates)
-        if self.estimator.u is not None:
-            if self.filtered_slow_path and self.deck.t_s == captured_s:
-                roll, pitch, yaw = self.deck.angles   # the deck filter's attitude at the capture
+        if self.estimator.u is not None and not (self.slow_every_cycle and rates is not None):
             self.estimator.correct(captured_s, roll, pitch, yaw,
                                    elevation_frame(*self.deck.at(t_now), az, el))
 
@@ -148,7 +149,8 @@ class LosLoop:
         if est.u is None:   # from the INS's attitude: before it, there is no LOS to start from
             est.start(t, (r[0][0], r[1][0], r[2][0]), enc_az, enc_el)
         else:
-            est.propagate(t, r, gyro_el, gyro_az, ca * p + sa * q, enc_az, enc_el, dt)
+            est.propagate(t, r, gyro_el, gyro_az, ca * p + sa * q, enc_az, enc_el, dt,
+                          self.slow_every_cycle and self.deck.with_rates)
         self.frame = r
         return r, (p, q, rr)
 
