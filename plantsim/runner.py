@@ -38,7 +38,8 @@ def run_sim(cfg: HilConfig, lockstep: bool, ready=print) -> dict:
         from plantsim.inject_endpoint import InjectEndpoint
         ep = cfg.sim.inject_listen
         try:
-            inject = InjectEndpoint(ep.host, ep.port, sim.faults, lambda: sim.fault_time() or 0.0)
+            inject = InjectEndpoint(ep.host, ep.port, sim.faults, lambda: sim.fault_time() or 0.0,
+                                    lambda: sim.plant.time_s)
         except OSError as err:  # the devices still run; only run-time injection is unavailable
             ready(f"turretd sim: no fault injection at udp {ep.host}:{ep.port} ({err.strerror})")
     if cfg.sim.priority > 0:

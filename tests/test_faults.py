@@ -240,6 +240,9 @@ def test_runtime_injection_over_udp_is_validated():
         assert not r["ok"] and "device" in r["reason"]
         r = send_injection("127.0.0.1", port, {"kind": "stuck", "axis": "tilt"})
         assert not r["ok"] and "tilt" in r["reason"]
+        assert send_injection("127.0.0.1", port, {"query": "time"}) == {"ok": True, "t_s": 1.25, "at_s": 1.25}
+        r = send_injection("127.0.0.1", port, {"query": "faults"})
+        assert not r["ok"] and "unknown query" in r["reason"]
     finally:
         ep.close()
     fi.advance(1.3)

@@ -1,8 +1,9 @@
 """The LOS modes over the bus, as two processes (simulator and daemon on python-can-remote,
 the INS's NMEA 2000 frames and the tracker's frames among the axes' frames), lock-step and
 real time: stabilise holds the estimated LOS, point slews to an earth direction and holds it,
-joint leaves; in lock-step (where the simulator's time is the loop's, so the test can cue the
-operator's pointing from the target's path) track takes the weaving boat the tracker holds.
+joint leaves, and track takes the weaving boat the tracker holds, once the test has cued the
+operator's pointing from the target's path at the simulator's time (in lock-step the loop's;
+in real time its own, asked of its inject endpoint, as a ship's radar would designate it).
 The test asserts what the daemon reports; its numbers are bounded loosely (the real-time run
 shares two cores with everything else)."""
 
@@ -47,9 +48,9 @@ def _loop_time_passes(c, seconds: float, timeout_s: float = 120.0):
     return _wait(c, f"{seconds} s of loop time", lambda st: st["t_s"] >= t0 + seconds, timeout_s)
 
 
-def _track_the_boat(c, cfg: str, env: dict) -> None:
-    """Point where the boat is (the cue from its path at the loop's time, as a radar's),
-    again where it has gone, until the tracker holds it; then track."""
+def _track_the_boat(c, cfg: str, env: dict, sim_now) -> None:
+    """Point where the boat is (the cue from its path at the simulator's time ``sim_now()``,
+    as a radar's), again where it has gone, until the tracker holds it; then track."""
     from plantsim.targets import weave
     from turretd.config.load import load_hil
     from turretd.control.frames import bearing_elevation
@@ -59,7 +60,7 @@ def _track_the_boat(c, cfg: str, env: dict) -> None:
         return s["los"]["track"]["state"] == "tracking"
 
     for _ in range(4):   # the cue is open-loop (the loop's time moves on meanwhile): try again
-        b, e = bearing_elevation(target.direction(c.request("status")["t_s"] + 1.0).unit)
+        b, e = bearing_elevation(target.direction(sim_now() + 1.0).unit)
         assert c.request("point", {"bearing_rad": b, "elevation_rad": e})["ok"]
         _wait(c, "point reached", lambda s: s["los"]["mode"] == "point", 120)
         st = _loop_time_passes(c, 1.0)
@@ -135,7 +136,14 @@ def test_stabilise_point_and_joint_over_the_bus(tmp_path, lockstep):
             assert all(a["state"] == "enabled" and a["fault"] is None for a in st["axes"].values()), st
             assert st["los"]["track"]["reports"] > 0     # the tracker is heard (looking elsewhere)
             if lockstep:
-                _track_the_boat(c, cfg, env)
+                _track_the_boat(c, cfg, env, lambda: c.request("status")["t_s"])
+            else:
+                from plantsim.inject_endpoint import sim_time
+                from turretd.config.load import load_hil
+                from turretd.config.overrides import override_hil, port_overrides
+                base = load_hil(cfg, environ=env)
+                inject = override_hil(base, port_overrides(base, port), cfg).sim.inject_listen
+                _track_the_boat(c, cfg, env, lambda: sim_time(inject.host, inject.port))
         os.killpg(daemon.pid, signal.SIGTERM)
         assert daemon.wait(30) == 0, daemon.stderr.read()
     finally:
