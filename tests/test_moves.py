@@ -32,15 +32,19 @@ def _cosim(feedforward: bool, accel: bool | None = None) -> CoSim:
 
 
 def _move(cs: CoSim, axis: str, deg: float, seconds: float = 3.0) -> tuple[float, float, float]:
-    """(the rest error [rad] ``seconds`` after the command, the largest following error, the
-    overshoot beyond the target [rad])."""
+    """(the rest error [rad] ``seconds`` after the command, the largest following error (of the
+    reference as the feedback takes it: ``control.feedforward_delay_s`` late), the overshoot
+    beyond the target [rad])."""
     ax = next(a for a in cs.daemon.axes if a.name == axis)
     target = ax.pos + math.radians(deg)
     assert cs.daemon.handle(C.Move(axis=axis, position_rad=target))["ok"]
     follow = over = 0.0
+    late = round(ax.config.control.feedforward_delay_s / cs.period)
+    refs = [ax.ref] * (late + 1)
     for _ in range(int(round(seconds / cs.period))):
         cs.step()
-        follow = max(follow, abs(ax.ref - ax.pos))
+        refs = [*refs[1:], ax.ref]
+        follow = max(follow, abs(refs[0] - ax.pos))
         over = max(over, math.copysign(1.0, deg) * (ax.pos - target))
     return abs(ax.pos - target), follow, over
 
@@ -116,10 +120,57 @@ def test_status_says_settled_only_a_dwell_after_the_move_entered_its_band():
 
 def test_the_friction_feed_forward_adds_the_friction_at_the_references_rate():
     from turretd.control.build import build_axis_controller, friction_ff
-    base = default_base().turret.axes["el"]
+    el = default_base().turret.axes["el"]
+    base = msgspec.structs.replace(el, control=msgspec.structs.replace(
+        el.control, friction_feedforward=False, friction_rate="reference", feedforward_delay_s=0.0))
     on = msgspec.structs.replace(base, control=msgspec.structs.replace(base.control, friction_feedforward=True))
     with_ff, without = build_axis_controller(on, 1e-3), build_axis_controller(base, 1e-3)
     args = (0.2, 0.2, 0.0, 1e-3, 0.01)   # on target, the reference turning at 0.01 rad/s, the axis still (no saturation)
     extra = with_ff.update(*args) - without.update(*args)
-    assert extra == pytest.approx(friction_ff(base).current(0.01, 0.2))
+    assert extra == pytest.approx(friction_ff(base, base.control.friction_smoothing_rad_s).current(0.01, 0.2))
     assert extra > 0
+
+
+def _el(**control):
+    el = default_base().turret.axes["el"]
+    return msgspec.structs.replace(el, control=msgspec.structs.replace(el.control, **control))
+
+
+def test_on_the_commanded_rate_the_friction_goes_the_way_the_law_asks_with_the_reference_at_rest():
+    """``friction_rate = "command"``: an axis held 0.05 mrad short by friction, the reference
+    at rest, gets the Coulomb friction toward its target at once (on the reference's rate,
+    zero, it gets none: the integrals have to wind up past the friction first)."""
+    from turretd.control.build import build_axis_controller, friction_ff
+    common = dict(friction_feedforward=True, feedforward_delay_s=0.0)
+    on_cmd = build_axis_controller(_el(friction_rate="command", **common), 1e-3)
+    on_ref = build_axis_controller(_el(friction_rate="reference", **common), 1e-3)
+    off = build_axis_controller(_el(friction_feedforward=False, feedforward_delay_s=0.0), 1e-3)
+    ff = friction_ff(_el(), _el().control.friction_smoothing_rad_s)
+    unbalance = ff.current(0.0, 0.2 - 5e-5)
+    args = (0.2, 0.2 - 5e-5, 0.0, 1e-3)          # the axis 0.05 mrad short, still; the reference at rest
+    i_cmd, i_ref, i_off = (c.update(*args) for c in (on_cmd, on_ref, off))
+    assert i_ref - i_off == pytest.approx(unbalance)                  # the reference's rate is 0: no Coulomb
+    assert i_cmd - i_off > unbalance + 0.5 * ff.coulomb_n_m / ff.newton_metre_per_amp   # toward the target
+    args = (0.2, 0.2 + 5e-5, 0.0, 1e-3)          # past it: the other way
+    on_cmd.reset(), off.reset()
+    assert on_cmd.update(*args) - off.update(*args) < unbalance - 0.5 * ff.coulomb_n_m / ff.newton_metre_per_amp
+
+
+def test_the_feedback_takes_the_reference_of_the_delay_ago_and_the_currents_the_present_one():
+    from turretd.control.build import build_axis_controller
+    late = build_axis_controller(_el(feedforward_delay_s=2e-3), 1e-3)
+    now = build_axis_controller(_el(feedforward_delay_s=0.0), 1e-3)
+    refs = [(0.0, 0.0, 0.0), (0.0, 0.0, 8.0), (4e-6, 8e-3, 8.0), (1.6e-5, 1.6e-2, 8.0), (3.6e-5, 2.4e-2, 8.0)]
+    seen = []
+    for ref, rate, accel in refs:
+        late.update(ref, 0.0, 0.0, 1e-3, rate, accel)
+        seen.append(late.error)
+    assert seen == pytest.approx([r[0] for r in [refs[0], refs[0], refs[0], refs[1], refs[2]]], abs=1e-15)
+    # The currents fed forward are the present reference's: a delay-0 controller given the
+    # delayed reference and the present acceleration commands the same current.
+    late.reset()
+    for k, (ref, rate, accel) in enumerate(refs):
+        a = late.update(ref, 0.0, 0.0, 1e-3, rate, accel)
+        d_ref, d_rate, _ = refs[max(0, k - 2)]
+        b = now.update(d_ref, 0.0, 0.0, 1e-3, d_rate, accel)
+    assert a == pytest.approx(b, rel=1e-12)

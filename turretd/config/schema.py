@@ -219,6 +219,19 @@ class ControlConfig(_Base, kw_only=True):
     friction_feedforward: _d(bool, "cascade, pid and kalman-pi laws: the configured friction "
                              "(Coulomb, viscous) at the reference's rate and the unbalance at the "
                              "position, as a current, are added to the rate loop's output [flag]") = False
+    friction_rate: _d(Literal["reference", "command"], "cascade, with friction_feedforward: the rate "
+                      "the friction is fed forward at: reference: the reference generator's; command: "
+                      "the rate the rate loop is commanded (the position law's and the reference's), "
+                      "so an axis stuck short of its target gets the friction in the direction its "
+                      "law asks for [choice]") = "reference"
+    friction_smoothing_rad_s: _f(gt=0, hi=1, desc="the friction fed forward is Coulomb·tanh(rate/this) "
+                                 "+ viscous·rate [rad/s]") = 3e-4
+    feedforward_delay_s: _f(0, 0.01, desc="cascade, pid and kalman-pi laws with the rate fed forward: "
+                            "the feedback (the position law's error, the rate added to its command) "
+                            "takes the reference of this long ago, the fed-forward currents the "
+                            "present one, so the feedback does not fight the lag of the load behind "
+                            "a current (the command's cycle, the current loop); whole control "
+                            "periods, rounded [s]") = 0.0
     inner_anti_windup: _d(bool, "cascade, pid and kalman-pi laws: while the rate loop's current is "
                           "at its limit, the position law's integral does not advance in that "
                           "direction [flag]") = True

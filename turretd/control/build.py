@@ -122,7 +122,8 @@ def build_axis_controller(axis: AxisConfig, period_s: float,
     # (a review's model of the az axis: 12 -> 51 over a 10° move). So no feed-forward there.
     feedforward = c.rate_feedforward and kind in ("pid", "kalman-pi")
     inertia = inertia_ff(axis) if c.accel_feedforward and kind in ("pid", "kalman-pi") else None
-    friction = friction_ff(axis) if c.friction_feedforward and kind in ("pid", "kalman-pi") else None
+    friction = (friction_ff(axis, c.friction_smoothing_rad_s) if c.friction_feedforward
+                and kind in ("pid", "kalman-pi") else None)
     adaptation = None
     if rate_loop is not None and c.inertia_adaptation.enabled and kind in ("pid", "kalman-pi"):
         adaptation = inertia_adaptation(axis, period_s, rate_loop)
@@ -131,7 +132,8 @@ def build_axis_controller(axis: AxisConfig, period_s: float,
     return AxisController(structure, law, FeedbackFilter(alpha), rate_loop, feedforward, limit, inertia, friction,
                           adaptation, c.inner_anti_windup and kind in ("pid", "kalman-pi"),
                           axis.limits.accel_max_rad_s2 if c.approach_limit and kind in ("pid", "kalman-pi")
-                          and choice.limits else None)
+                          and choice.limits else None, round(c.feedforward_delay_s / period_s),
+                          c.friction_rate == "command")
 
 
 def inertia_adaptation(axis: AxisConfig, period_s: float, rate_loop: RatePI):
@@ -207,12 +209,14 @@ def reference_generator(axis: AxisConfig, position: float = 0.0, inertia_source=
                               drive_accel_limit(axis, inertia_source=inertia_source))
 
 
-def friction_ff(axis: AxisConfig):
-    """The configured mechanics of an axis as its friction/unbalance feed-forward currents."""
+def friction_ff(axis: AxisConfig, smoothing_rad_s: float | None = None):
+    """The configured mechanics of an axis as its friction/unbalance feed-forward currents
+    (``smoothing_rad_s``: of its Coulomb term; None: the LOS loop's default)."""
     from .los_loop import FrictionFeedForward
     m = axis.mechanics
+    extra = {} if smoothing_rad_s is None else {"smoothing_rad_s": smoothing_rad_s}
     return FrictionFeedForward(m.coulomb_friction_n_m, m.viscous_friction_n_m_s_rad, m.unbalance_torque_n_m,
-                               m.gear_ratio * axis.motor.torque_constant_n_m_a)
+                               m.gear_ratio * axis.motor.torque_constant_n_m_a, **extra)
 
 
 def inertia_ff(axis: AxisConfig):
