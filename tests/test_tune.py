@@ -56,10 +56,15 @@ def test_the_design_has_its_margins_and_the_most_bandwidth_they_allow(designed, 
 
 @pytest.mark.parametrize("axis", ["az", "el"])
 def test_a_small_step_on_the_simulator_is_the_predicted_one(designed, geared_module, axis):
+    """The linear model's step against the simulator's, with the friction the plant has and
+    the loop does not model, and without the friction fed forward: on the commanded rate it
+    brakes an overshoot beside the plant's own friction (the preset's measures about half
+    the predicted overshoot), a nonlinearity the linear model leaves out."""
     model, t = designed[axis]
     amp, band = 1e-3, 5e-5
     predicted = T.predicted_step(model, t, amp, 2.0, band)
-    measured = T.measured_step(T.with_tuning(geared_module, axis, t), axis, amp, 2.0, band, "step")
+    plain = override_turret(geared_module, [parse_set(f"axes.{axis}.control.friction_feedforward=false")])
+    measured = T.measured_step(T.with_tuning(plain, axis, t), axis, amp, 2.0, band, "step")
     print(axis, predicted, measured)   # pytest -s
     assert 0.6 < measured["overshoot_rad"] / predicted["overshoot_rad"] < 1.4
 
