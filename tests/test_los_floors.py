@@ -104,6 +104,7 @@ def test_the_deck_now_slow_path_beats_the_ins_samples_on_the_mems_turret():
     cfg = msgspec.structs.replace(load_turret("geared-50kg"), seed=1,
                                   ship=ShipConfig(sea_state=5.5, speed_kn=18.0, heading_deg=135.0))
     assert cfg.los.slow_path == "deck_now"
+    cfg = msgspec.structs.replace(cfg, los=msgspec.structs.replace(cfg.los, rate_blend_rad_s=None))  # the estimate alone
     spec = LosSpec("stabilise", duration_s=15.0)
     deck = run_los(cfg, spec)["los_rms_urad"]
     samples = msgspec.structs.replace(cfg, los=msgspec.structs.replace(cfg.los, slow_path="ins"))
@@ -112,3 +113,23 @@ def test_the_deck_now_slow_path_beats_the_ins_samples_on_the_mems_turret():
         samples.los, crossover_rad_s=k_best)), spec)["los_rms_urad"]
     print(f"15 s stabilised: {deck:.1f} µrad RMS with deck_now, {ins:.1f} with the INS samples at {k_best:.3g} rad/s")
     assert deck < 0.8 * ins, (deck, ins)
+
+
+def test_the_rate_blend_lowers_the_mems_turrets_los_error():
+    """``los.rate_blend_rad_s`` (the MEMS preset's): below it the rate loops close on the INS's
+    deck rates and the encoders' joint rates instead of the MEMS gyros, whose white noise the
+    LOS loop otherwise has to take back. Same seed and sea, 15 s in simulated time."""
+    from turretd.analysis.los_run import LosSpec, run_los
+    from turretd.config.schema import ShipConfig
+    cfg = msgspec.structs.replace(load_turret("geared-50kg"), seed=1,
+                                  ship=ShipConfig(sea_state=5.5, speed_kn=18.0, heading_deg=135.0))
+    assert cfg.los.rate_blend_rad_s is not None
+    spec = LosSpec("stabilise", duration_s=15.0)
+    on = run_los(cfg, spec)
+    off = run_los(msgspec.structs.replace(cfg, los=msgspec.structs.replace(cfg.los, rate_blend_rad_s=None)), spec)
+    print(f"15 s stabilised: {on['los_rms_urad']:.1f} µrad RMS with the rate blend, {off['los_rms_urad']:.1f} on "
+          f"the gyros alone; jitter {on['los_jitter_rms_urad']:.1f} and {off['los_jitter_rms_urad']:.1f}")
+    # the jitter about the mean: what the blend changes (not the estimate's error at the
+    # command's instant, which the command holds in both)
+    assert on["los_jitter_rms_urad"] < 0.75 * off["los_jitter_rms_urad"], (on, off)
+    assert on["los_rms_urad"] < off["los_rms_urad"]

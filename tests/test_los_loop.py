@@ -82,3 +82,44 @@ def test_on_a_still_deck_level_at_the_horizon_the_accelerations_are_the_commands
     r = ((math.cos(el), 0.0, math.sin(el)), (0.0, 1.0, 0.0), (-math.sin(el), 0.0, math.cos(el)))
     assert los_axis_accelerations(r, (0.0, 0.0, 0.0), (0.0, 0.0, 0.02), (0.0, 0.0, 0.0), 0.0, el) == \
         pytest.approx((0.02, 0.0), abs=1e-15)
+
+
+def test_the_rate_blend_closes_the_rate_loops_on_the_geometric_rate_below_its_crossover():
+    """``los.rate_blend_rad_s``: on a still deck, an axis turning at 0.05 rad/s, exact
+    encoders and a gyro with a 1 mrad/s bias and white noise, the rate the loops close on is
+    the true rate with the noise only above the blend's crossover and without the bias."""
+    import math
+
+    import numpy as np
+
+    from turretd.control.deck_attitude import DeckAttitude
+    from turretd.control.los_estimate import LosEstimator
+    from turretd.control.los_loop import LosAxis, LosLoop
+    from turretd.control.pid import PID   # any position law: the blend does not use it
+
+    dt, rate, bias, noise = 1e-3, 0.05, 1e-3, 5.8e-3
+    law = PID(1.0, 0.0, 0.0, dt)
+    loop = LosLoop(LosAxis(law, object()), LosAxis(PID(1.0, 0.0, 0.0, dt), object()), LosEstimator(300.0, 0.0),
+                   DeckAttitude(2.0, 100.0), (2.0, 2.0), 0.087, rate_blend_rad_s=100.0)
+    rng = np.random.default_rng(4)
+    for k in range(3):
+        loop.ins(k * 0.01, 0.0, 0.0, 0.0, k * 0.01, 0.0, 0.2, (0.0, 0.0, 0.0))
+    errs, raw = [], []
+    for k in range(20000):
+        t = 0.03 + k * dt
+        el = 0.2 + rate * k * dt
+        g = rate + bias + noise * rng.standard_normal()
+        loop.observe(t, 0.0, el, 0.0, g, dt)
+        fb = loop.rate_feedback(0.0, g)[1] - loop.estimator.bias_el
+        if k > 1000:
+            errs.append(fb - rate)
+            raw.append(g - bias - rate)
+    errs, raw = np.array(errs), np.array(raw)
+    assert abs(errs.mean()) < 2e-5                       # the bias is gone
+    # What moves the LOS is the rate's integral: the gyro's random-walks (N·√t), the blend's
+    # keeps only the noise above the crossover, which integrates to a bounded angle.
+    drift_gyro = np.abs(np.cumsum(raw) * dt).max()
+    angle = np.cumsum(errs) * dt
+    n = noise * math.sqrt(2 * dt)                        # the gyro's one-sided density [rad/s/√Hz]
+    assert angle.std() == pytest.approx(n / (2 * math.sqrt(100.0)), rel=0.3)   # an OU angle: N/(2√k)
+    assert np.abs(angle - angle.mean()).max() < 0.1 * drift_gyro, (angle.std(), drift_gyro)

@@ -236,21 +236,22 @@ def run_los(cfg: TurretConfig, spec: LosSpec, csv_path: str | None = None) -> di
             "pitch_rms_deg": math.degrees(float(np.sqrt(np.mean(rec[:, 2] ** 2)))),
             "yaw_rms_deg": math.degrees(float(np.sqrt(np.mean(
                 (np.remainder(rec[:, 3] - yaw0 + math.pi, 2 * math.pi) - math.pi) ** 2))))}
-    out = {}
+    # the jitter: the true LOS about its own mean direction over the window (the error above
+    # also holds what is constant: in point the INS's alignment error, in stabilise the
+    # estimate's error at the command's instant, which the command then holds)
+    los = np.column_stack([np.cos(rec[m:, 7]) * np.cos(rec[m:, 6]), np.cos(rec[m:, 7]) * np.sin(rec[m:, 6]),
+                           -np.sin(rec[m:, 7])])
+    mean = los.mean(axis=0)
+    mean /= np.linalg.norm(mean)
+    jitter = float(np.sqrt(np.mean(np.arccos(np.clip(los @ mean, -1.0, 1.0)) ** 2)) * 1e6)
+    out = {"los_jitter_rms_urad": jitter}
     if spec.mode == "point":
         after = err[engage:]
         outside = np.nonzero(after > 1e-3)[0]
         last = 0 if len(outside) == 0 else int(outside[-1]) + 1
         # after the command, when the LOS entered 1 mrad of it for good (None: it never did)
         slew["reached_1mrad_s"] = last * period if last < len(after) else None
-        # the hold's jitter: the true LOS about its own mean direction over the window (the
-        # absolute error above also holds the INS's alignment error, a constant)
-        los = np.column_stack([np.cos(rec[m:, 7]) * np.cos(rec[m:, 6]), np.cos(rec[m:, 7]) * np.sin(rec[m:, 6]),
-                               -np.sin(rec[m:, 7])])
-        mean = los.mean(axis=0)
-        mean /= np.linalg.norm(mean)
-        jitter = np.arccos(np.clip(los @ mean, -1.0, 1.0))
-        out["hold_jitter_rms_urad"] = float(np.sqrt(np.mean(jitter ** 2)) * 1e6)
+        out["hold_jitter_rms_urad"] = jitter
         out["slew"] = slew
     return {**out, "mode": spec.mode, "los_rms_urad": float(np.sqrt(np.mean(e ** 2)) * 1e6),
             "los_p99_urad": float(np.percentile(e, 99) * 1e6), "los_max_urad": float(e.max() * 1e6),

@@ -88,7 +88,7 @@ def stabilise_cmd(offline, no_ff, ins_protocol, turret, sea_state, speed_kn, hea
     click.echo(f"ship: roll {s['roll_rms_deg']:.2f}° RMS, pitch {s['pitch_rms_deg']:.2f}° RMS, "
                f"yaw {s['yaw_rms_deg']:.2f}° RMS")
     click.echo(f"LOS error after {r['measured_from_s']:g} s: stabilised {r['los_rms_urad']:.1f} µrad RMS "
-               f"(p99 {r['los_p99_urad']:.1f}); joint mode {r['joint_mode_los_rms_urad']:.0f} µrad RMS; "
+               f"(p99 {r['los_p99_urad']:.1f}; jitter about its mean {r['los_jitter_rms_urad']:.1f}); joint mode {r['joint_mode_los_rms_urad']:.0f} µrad RMS; "
                f"gyro floor {r['gyro_floor_urad']:.1f} µrad, INS floor {r['ins_floor_urad']:.1f} µrad")
     k_best = r["estimate_bound_crossover_rad_s"]
     at = "as the crossover grows" if k_best is None else f"at a crossover of {k_best:.3g} rad/s"

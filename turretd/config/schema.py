@@ -361,6 +361,11 @@ class LosConfig(_Base, kw_only=True):
                                       "of the ins slow path the estimate takes for an INS sample "
                                       "without rates (NMEA 0183 $PASHR); none = crossover_rad_s "
                                       "[rad/s]") | None = None
+    rate_blend_rad_s: _f(gt=0, hi=1000, desc="LOS modes: the axes' rate loops close on the gyros "
+                         "above this and, below it, on each gimbal frame's geometric inertial rate "
+                         "(the deck filter's deck rate about the axis plus the encoder's joint rate), "
+                         "for gimbal gyros noisier than those; none = on the gyros alone "
+                         "[rad/s]") | None = None
     deck_rates_pull_hz: _f(gt=0, hi=10, desc="deck filter, with an INS that reports its rates: "
                            "its angles follow those rates and are pulled toward the reported "
                            "angles at this bandwidth; least error at σ_rate/σ_angle/2π "

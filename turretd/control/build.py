@@ -246,4 +246,4 @@ def build_los_loop(turret, az: AxisConfig, el: AxisConfig, rate_loops: tuple, pe
                    DeckAttitude(min(2.0, ins.rate_hz / 20.0), ins.rate_hz, los.deck_rates_pull_hz),
                    (axis_rate_max_rad_s(az), axis_rate_max_rad_s(el)), los.zenith_margin_rad,
                    (friction_ff(az), friction_ff(el)) if feedforward else (None, None),
-                   (inertia_ff(az), inertia_ff(el)), los.slow_path == "deck_now")
+                   (inertia_ff(az), inertia_ff(el)), los.slow_path == "deck_now", los.rate_blend_rad_s)

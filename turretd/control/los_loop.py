@@ -12,7 +12,10 @@ the elevation frame's orientation (INS attitude carried to now + encoder angles)
    the azimuth gyro's is ``(ω_z − sin e·ω_a,x)/cos e`` (+ bias): the azimuth moves the LOS by
    ``cos e`` of its rate (cross-elevation), so near the zenith it cannot (the modes refuse a
    zone there; here ``cos e`` is floored at ``sin(zenith_margin)``);
-4. the axes' rate PI loops on their gyros, plus a feed-forward current: the friction of the
+4. the axes' rate PI loops on their gyros (with ``rate_blend_rad_s``: on the gyros above it
+   and, below it, on the geometric inertial rate of each gimbal frame, the deck filter's deck
+   rate about the axis plus the encoder's joint rate, so that the gyros' white noise below it
+   does not move the LOS: the MEMS preset's), plus a feed-forward current: the friction of the
    joint's expected rate *relative to the deck* (inertial reference minus the deck's rate
    about that axis from the INS: the deck turning under a still LOS drags the joint through
    its friction) and, for elevation, the unbalance ``τu·cos e``, from the configured
@@ -79,18 +82,26 @@ class InertiaFeedForward:
 class LosLoop:
     __slots__ = ("az", "el", "estimator", "deck", "slow_every_cycle", "ff_az", "ff_el", "inertia_az", "inertia_el",
                  "rate_max_az", "rate_max_el", "cos_floor", "error", "rates", "references", "target",
-                 "target_rate", "target_accel", "accelerations", "frame")
+                 "target_rate", "target_accel", "accelerations", "frame", "blend_rad_s", "blend", "_blend_prev")
 
     def __init__(self, az: LosAxis, el: LosAxis, estimator: LosEstimator,
                  deck: DeckAttitude, rate_max: tuple[float, float], zenith_margin_rad: float,
                  ff: tuple[FrictionFeedForward | None, FrictionFeedForward | None] = (None, None),
                  inertia: tuple[InertiaFeedForward | None, InertiaFeedForward | None] = (None, None),
-                 slow_every_cycle: bool = False):
+                 slow_every_cycle: bool = False, rate_blend_rad_s: float | None = None):
         """``slow_every_cycle`` (``los.slow_path = "deck_now"``): the estimate's slow part runs
         every cycle, toward the geometric LOS of the deck filter's attitude carried to now and
         the encoders now, instead of at each INS sample toward that sample's own attitude —
         while the INS reports its rates: a sample without them (NMEA 0183 ``$PASHR``) is taken
-        the ``ins`` way, at the estimator's sample crossover (``los.crossover_without_rates_rad_s``)."""
+        the ``ins`` way, at the estimator's sample crossover (``los.crossover_without_rates_rad_s``).
+        ``rate_blend_rad_s`` (``los.rate_blend_rad_s``): the rate loops' feedback is the gyro
+        plus the difference of the geometric rate and the gyro low-passed at this (None: the
+        gyro alone)."""
+        if rate_blend_rad_s is not None and not rate_blend_rad_s > 0:
+            raise ValueError(f"rate_blend_rad_s must be > 0 or None, got {rate_blend_rad_s}")
+        self.blend_rad_s = rate_blend_rad_s
+        self.blend = [0.0, 0.0]          # (az, el): the geometric rate less the gyro, low-passed [rad/s]
+        self._blend_prev = None          # (t, enc_az, enc_el) of the last observation
         if az.rate_loop is None or el.rate_loop is None:
             raise ValueError("the LOS loop runs on the axes' rate loops: both need the cascade structure")
         self.az, self.el = az, el
@@ -152,13 +163,44 @@ class LosLoop:
             est.propagate(t, r, gyro_el, gyro_az, ca * p + sa * q, enc_az, enc_el, dt,
                           self.slow_every_cycle and self.deck.with_rates)
         self.frame = r
+        if self.blend_rad_s is not None:
+            self._blend_step(t, enc_az, enc_el, gyro_az, gyro_el, dt, (ca, sa), (p, q, rr))
         return r, (p, q, rr)
+
+    def _blend_step(self, t, enc_az, enc_el, gyro_az, gyro_el, dt, cs, deck_rates) -> None:
+        """The low-passed difference of each gimbal frame's geometric inertial rate (the deck's
+        rate about its axis, from the deck filter, plus its joint's rate, the encoder's
+        difference) and its gyro. A gap in the observations (more than 1.5 periods) starts it
+        afresh from the gyro alone."""
+        prev = self._blend_prev
+        self._blend_prev = (t, enc_az, enc_el)
+        span = t - prev[0] if prev is not None else 0.0
+        if not 0.0 < span <= 1.5 * dt:
+            self.blend = [0.0, 0.0]
+            return
+        ca, sa = cs
+        p, q, rr = deck_rates
+        geo_az = rr + math.remainder(enc_az - prev[1], 2.0 * math.pi) / span
+        geo_el = (-sa * p + ca * q) + (enc_el - prev[2]) / span
+        g = 1.0 - math.exp(-self.blend_rad_s * span)
+        b = self.blend
+        b[0] += g * ((geo_az - gyro_az) - b[0])
+        b[1] += g * ((geo_el - gyro_el) - b[1])
+
+    def rate_feedback(self, gyro_az: float, gyro_el: float) -> tuple[float, float]:
+        """The rates (az, el) the rate loops close on, as gyro readings (their bias estimate
+        in): the gyros, or with the blend the gyros plus the blend's low-passed difference."""
+        if self.blend_rad_s is None:
+            return gyro_az, gyro_el
+        est = self.estimator
+        return (gyro_az + self.blend[0] + est.bias_az, gyro_el + self.blend[1] + est.bias_el)
 
     def update(self, t: float, enc_az: float, enc_el: float, gyro_az: float, gyro_el: float,
                dt: float, observed=None) -> tuple[float, float]:
         """One cycle toward the command: the currents (az, el) [A]."""
         r, (p, q, rr) = observed if observed is not None else self.observe(t, enc_az, enc_el, gyro_az, gyro_el, dt)
         est = self.estimator
+        gyro_az, gyro_el = self.rate_feedback(gyro_az, gyro_el)
         ty, tz = small_angles(r, self.target)
         uy, uz = small_angles(r, est.u)
         ey, ez = ty - uy, tz - uz
