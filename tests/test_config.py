@@ -40,12 +40,15 @@ def test_every_preset_loads_with_two_axes():
         assert cfg.axes["el"].kind == "elevation"
 
 
-def test_the_fog_preset_is_geared_50kg_but_for_its_gyros_and_their_los_filter():
+def test_the_fog_preset_is_geared_50kg_but_for_its_gyros_their_los_filter_and_lag():
     base, fog = load_turret("geared-50kg"), load_turret("geared-50kg-fog")
     assert base.ins is not None and base.ins.rate_hz == 100.0 and fog.ins == base.ins
     for name, axis in base.axes.items():
         gyro = fog.axes[name].gyro
-        assert msgspec.structs.replace(fog.axes[name], gyro=axis.gyro) == axis
+        # its gyros, and the feed-forward delay, which follows the gyro's filter (500 Hz, not 200)
+        control = msgspec.structs.replace(fog.axes[name].control, feedforward_delay_s=axis.control.feedforward_delay_s)
+        assert msgspec.structs.replace(fog.axes[name], gyro=axis.gyro, control=control) == axis
+        assert fog.axes[name].control.feedforward_delay_s < axis.control.feedforward_delay_s
         # ARW 0.012 °/√h (DSP-1760) as a noise density; 0.05 °/h bias instability
         assert gyro.noise_density_rad_s_rthz == pytest.approx(0.012 * math.pi / 180 / 60, rel=0.01)
         assert abs(gyro.bias_rad_s) == pytest.approx(0.05 * math.pi / 180 / 3600, rel=0.01)
@@ -188,6 +191,11 @@ def test_environment_overrides_the_file_and_bad_values_name_the_key():
     ("deck_rates_pull_hz = 10.0", "los.deck_rates_pull_hz", "not below a tenth of the INS's rate (100 Hz)"),
     ("crossover_without_rates_rad_s = 0.0", "los.crossover_without_rates_rad_s", "Expected `float` >"),
     ("slow_path = \"deck_filter\"", "los.slow_path", "Invalid enum value"),
+    ("crossover_without_rates_rad_s = 15.0", "los.crossover_without_rates_rad_s", "only with slow_path = deck_now"),
+    ("slow_path = \"deck_now\"\ncrossover_rad_s = 300.0", "los.crossover_without_rates_rad_s", "needed with"),
+    ("slow_path = \"deck_now\"\ncrossover_rad_s = 300.0\ncrossover_without_rates_rad_s = 150.0",
+     "los.crossover_without_rates_rad_s", "above 1"),
+    ("crossover_rad_s = 150.0", "los.crossover_rad_s", "above 1"),
 ])
 def test_the_los_settings_are_checked_with_the_key_path(tmp_path, table, path, reason):
     with pytest.raises(ConfigError) as info:

@@ -232,7 +232,7 @@ def test_runtime_injection_over_udp_is_validated():
     from turretd.harness.hil_demo import free_port
     fi = FaultInjector(["az", "el"])
     port = free_port()
-    ep = InjectEndpoint("127.0.0.1", port, fi, lambda: 1.25)
+    ep = InjectEndpoint("127.0.0.1", port, fi, lambda: 1.25, lambda: 7.5)   # injections' clock, plant's
     try:
         r = send_injection("127.0.0.1", port, {"kind": "silence", "axis": "az", "device": "gyro"})
         assert r == {"ok": True, "at_s": 1.25, "kind": "silence"}
@@ -240,7 +240,7 @@ def test_runtime_injection_over_udp_is_validated():
         assert not r["ok"] and "device" in r["reason"]
         r = send_injection("127.0.0.1", port, {"kind": "stuck", "axis": "tilt"})
         assert not r["ok"] and "tilt" in r["reason"]
-        assert send_injection("127.0.0.1", port, {"query": "time"}) == {"ok": True, "t_s": 1.25, "at_s": 1.25}
+        assert send_injection("127.0.0.1", port, {"query": "time"}) == {"ok": True, "t_s": 7.5, "at_s": 1.25}
         r = send_injection("127.0.0.1", port, {"query": "faults"})
         assert not r["ok"] and "unknown query" in r["reason"]
     finally:

@@ -119,3 +119,15 @@ def test_the_samples_crossover_is_the_one_an_ins_sample_pulls_with():
     est.correct(0.0, 0, 0, 0, r)                  # the first sample only sets the time
     est.correct(0.01, 0, 0, 0, r)                 # 10 ms later: 15·0.01 = 0.15 of the 1 mrad
     assert angle_between(est.u, los_earth(0, 0, 0, 0.0, 0.0)) == pytest.approx(0.85e-3, rel=1e-6)
+
+
+def test_an_ins_outage_is_not_extrapolated_without_limit_and_the_next_sample_starts_afresh():
+    deck = DeckAttitude(2.0, 100.0, 0.3, max_gap_s=0.1)
+    for k in range(200):                       # rolling at 0.02 rad/s, the INS's own rates
+        t = k * 0.01
+        deck.update(t, 0.02 * t, 0.0, 0.0, (0.02, 0.0, 0.0))
+    t_last = 1.99
+    assert deck.fresh(t_last + 0.05) and not deck.fresh(t_last + 0.2)
+    assert deck.at(t_last + 30.0)[0] == pytest.approx(deck.at(t_last + 0.1)[0])   # held at the horizon
+    deck.update(32.0, 0.5, 0.0, 0.0, (0.0, 0.0, 0.0))                           # back, 30 s later
+    assert deck.angles[0] == 0.5 and deck.rates[0] == 0.0 and deck.accels == [0.0, 0.0, 0.0]

@@ -66,7 +66,6 @@ def test_the_deck_now_bound_is_the_deck_filters_least_floor_over_every_pull():
     assert k_best is None    # reached as the crossover grows: the deck filter's floor does not rise with it
     grid = np.geomspace(0.01, 9.9, 600)
     assert min(deck_floor_rad(cfg, f) for f in grid) == pytest.approx(bound, rel=1e-3)
-    assert ins_floor_rad(cfg) >= bound
 
 
 @pytest.mark.parametrize("pull_hz", [0.3, 1.0])

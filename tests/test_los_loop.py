@@ -85,9 +85,9 @@ def test_on_a_still_deck_level_at_the_horizon_the_accelerations_are_the_commands
 
 
 def test_the_rate_blend_closes_the_rate_loops_on_the_geometric_rate_below_its_crossover():
-    """``los.rate_blend_rad_s``: on a still deck, an axis turning at 0.05 rad/s, exact
-    encoders and a gyro with a 1 mrad/s bias and white noise, the rate the loops close on is
-    the true rate with the noise only above the blend's crossover and without the bias."""
+    """``los.rate_blend_rad_s``: on a still deck, an axis turning at 0.05 rad/s, a 19-bit
+    encoder and a gyro with a 1 mrad/s bias and white noise, the rate the loops close on is
+    the true rate with the gyro's noise only above the blend's crossover and without the bias."""
     import math
 
     import numpy as np
@@ -102,14 +102,17 @@ def test_the_rate_blend_closes_the_rate_loops_on_the_geometric_rate_below_its_cr
     loop = LosLoop(LosAxis(law, object()), LosAxis(PID(1.0, 0.0, 0.0, dt), object()), LosEstimator(300.0, 0.0),
                    DeckAttitude(2.0, 100.0), (2.0, 2.0), 0.087, rate_blend_rad_s=100.0)
     rng = np.random.default_rng(4)
+    q = 2 * math.pi / 2 ** 19                            # a 19-bit encoder's count
     for k in range(3):
         loop.ins(k * 0.01, 0.0, 0.0, 0.0, k * 0.01, 0.0, 0.2, (0.0, 0.0, 0.0))
     errs, raw = [], []
     for k in range(20000):
         t = 0.03 + k * dt
         el = 0.2 + rate * k * dt
+        if k % 10 == 0:                                  # the INS at 100 Hz: a still deck
+            loop.ins(t, 0.0, 0.0, 0.0, t, 0.0, el, (0.0, 0.0, 0.0))
         g = rate + bias + noise * rng.standard_normal()
-        loop.observe(t, 0.0, el, 0.0, g, dt)
+        loop.observe(t, 0.0, q * round(el / q), 0.0, g, dt)
         fb = loop.rate_feedback(0.0, g)[1] - loop.estimator.bias_el
         if k > 1000:
             errs.append(fb - rate)

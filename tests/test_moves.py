@@ -39,7 +39,8 @@ def _move(cs: CoSim, axis: str, deg: float, seconds: float = 3.0) -> tuple[float
     target = ax.pos + math.radians(deg)
     assert cs.daemon.handle(C.Move(axis=axis, position_rad=target))["ok"]
     follow = over = 0.0
-    late = round(ax.config.control.feedforward_delay_s / cs.period)
+    from turretd.control.build import feedforward_delay_cycles
+    late = feedforward_delay_cycles(ax.config, cs.period)
     refs = [ax.ref] * (late + 1)
     for _ in range(int(round(seconds / cs.period))):
         cs.step()
@@ -174,3 +175,28 @@ def test_the_feedback_takes_the_reference_of_the_delay_ago_and_the_currents_the_
         d_ref, d_rate, _ = refs[max(0, k - 2)]
         b = now.update(d_ref, 0.0, 0.0, 1e-3, d_rate, accel)
     assert a == pytest.approx(b, rel=1e-12)
+
+
+def test_after_something_else_drove_the_rate_loop_the_delayed_references_start_afresh():
+    """A LOS mode (or a stop ramp) drives the rate loop without the joint controller: when it
+    takes over again its delayed references are not those of before (they would be an error
+    of however far the joints went meanwhile, for the delay's cycles)."""
+    from turretd.control.build import build_axis_controller
+    c = build_axis_controller(_el(feedforward_delay_s=2e-3), 1e-3)
+    for _ in range(5):
+        c.update(0.2, 0.2, 0.0, 1e-3)
+    c.rate_loop.update(0.01, 1e-3)                 # someone else's cycle
+    c.update(0.25, 0.25, 0.0, 1e-3)                # the axis is at 0.25 now, and so is the reference
+    assert c.error == pytest.approx(0.0, abs=1e-12)
+    c2 = build_axis_controller(_el(feedforward_delay_s=2e-3), 1e-3)
+    for _ in range(5):
+        c2.update(0.2, 0.2, 0.0, 1e-3)
+    c2.update(0.25, 0.25, 0.0, 1e-3)               # its own cycles: the delay holds (a step of the reference)
+    assert c2.error == pytest.approx(0.2 - c2.filtered_position, abs=1e-12)
+
+
+def test_the_delay_rounds_to_whole_periods_halves_up():
+    from turretd.control.build import feedforward_delay_cycles
+    assert feedforward_delay_cycles(_el(feedforward_delay_s=1e-3), 2e-3) == 1    # 500 Hz: not 0
+    assert feedforward_delay_cycles(_el(feedforward_delay_s=2e-3), 1e-3) == 2
+    assert feedforward_delay_cycles(_el(feedforward_delay_s=0.0), 1e-3) == 0

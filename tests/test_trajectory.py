@@ -104,7 +104,8 @@ def test_a_60_degree_azimuth_move_stays_within_the_drive_with_the_limit_on(geare
         cfg = msgspec.structs.replace(geared, axes={**geared.axes, "az": msgspec.structs.replace(
             az, limits=msgspec.structs.replace(az.limits, drive_limited_accel=limited))})
         tr = run_step(cfg, StepSpec(math.radians(60), 2.5, ("az",), 1e-3, reference="move")).axes["az"]
-        n = round(az.control.feedforward_delay_s / 1e-3)   # the feedback follows the reference of n cycles ago
+        from turretd.control.build import feedforward_delay_cycles
+        n = feedforward_delay_cycles(az, 1e-3)   # the feedback follows the reference of n cycles ago
         ref, pos = tr.reference_rad[:len(tr.reference_rad) - n], tr.position_rad[n:]
         return float(np.max(np.abs(ref - pos))), tr.move
     follow_on, on = move(True)

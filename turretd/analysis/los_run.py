@@ -30,7 +30,7 @@ from plantsim.ins import SimulatedIns
 from plantsim.turret import TurretPlant
 
 from ..config.schema import InsConfig, TurretConfig
-from ..control.build import build_axis_controller, reference_generator
+from ..control.build import build_axis_controller, deck_filter_bandwidths, reference_generator
 from ..control.build import build_los_loop as _build_los_loop
 from ..control.frames import angle_between, bearing_elevation, direction, joint_angles
 
@@ -109,10 +109,12 @@ def deck_floor_rad(cfg: TurretConfig, pull_hz: float | None = None) -> float:
     """The deck filter's attitude error with the INS's own rates, two axes: per angle the
     first-order blend of the angles (σ a sample) and the rates (σ_r a sample, integrated over
     the interval T), pulled by ``g = 1 − exp(−2π·pull·T)`` a sample:
-    ``√(σ²·g/2 + (σ_r·T)²/(2g))`` (``pull_hz``: None, ``los.deck_rates_pull_hz``)."""
+    ``√(σ²·g/2 + (σ_r·T)²/(2g))`` (``pull_hz``: None, the configured one)."""
     ins = cfg.ins or InsConfig()
     t = 1.0 / ins.rate_hz
-    g = 1.0 - math.exp(-2.0 * math.pi * (cfg.los.deck_rates_pull_hz if pull_hz is None else pull_hz) * t)
+    if pull_hz is None:
+        pull_hz = deck_filter_bandwidths(cfg)[1]
+    g = 1.0 - math.exp(-2.0 * math.pi * pull_hz * t)
     sigma, drift = _ins_angle_sigma(ins), ins.rate_noise_rad_s * t
     return math.sqrt(2.0) * math.sqrt(sigma * sigma * g / 2.0 + drift * drift / (2.0 * g))
 

@@ -212,11 +212,33 @@ def _resolve(cfg: TurretConfig, source: str) -> TurretConfig:
     if cfg.tracking.coast_after_s > cfg.tracking.max_coast_s:
         raise ConfigError("tracking.coast_after_s", f"{cfg.tracking.coast_after_s} exceeds max_coast_s "
                                                     f"{cfg.tracking.max_coast_s}", source)
-    ins_hz = (cfg.ins or InsConfig()).rate_hz
-    if cfg.los.deck_rates_pull_hz >= ins_hz / 10:
-        raise ConfigError("los.deck_rates_pull_hz", f"{cfg.los.deck_rates_pull_hz:g} Hz is not below a tenth "
-                                                    f"of the INS's rate ({ins_hz:g} Hz)", source)
+    _check_los(cfg, source)
     return msgspec.structs.replace(cfg, axes=axes)
+
+
+def _check_los(cfg: TurretConfig, source: str) -> None:
+    """The LOS estimate's settings against the INS's rate and the loop's period: each pull is
+    at most the whole disagreement (crossover × interval ≤ 1), and the crossover for samples
+    without rates belongs to the deck_now path, which needs one."""
+    los, ins_hz = cfg.los, (cfg.ins or InsConfig()).rate_hz
+    if los.deck_rates_pull_hz is not None and los.deck_rates_pull_hz >= ins_hz / 10:
+        raise ConfigError("los.deck_rates_pull_hz", f"{los.deck_rates_pull_hz:g} Hz is not below a tenth "
+                                                    f"of the INS's rate ({ins_hz:g} Hz)", source)
+    if los.slow_path == "deck_now":
+        if los.crossover_without_rates_rad_s is None:
+            raise ConfigError("los.crossover_without_rates_rad_s", "needed with slow_path = deck_now: the "
+                              "crossover of the ins path an INS sample without rates (NMEA 0183) takes", source)
+        pulls = (("crossover_rad_s", los.crossover_rad_s, cfg.period_s, "control period"),
+                 ("crossover_without_rates_rad_s", los.crossover_without_rates_rad_s, 1.0 / ins_hz, "INS interval"))
+    else:
+        if los.crossover_without_rates_rad_s is not None:
+            raise ConfigError("los.crossover_without_rates_rad_s", "only with slow_path = deck_now (the ins "
+                              "path takes every sample at crossover_rad_s)", source)
+        pulls = (("crossover_rad_s", los.crossover_rad_s, 1.0 / ins_hz, "INS interval"),)
+    for key, k, interval, what in pulls:
+        if k * interval > 1.0:
+            raise ConfigError(f"los.{key}", f"{k:g} rad/s × the {what} ({interval:g} s) is above 1: each "
+                                            f"pull would be more than the whole disagreement", source)
 
 
 def turret_from_data(raw: dict, source: str) -> TurretConfig:

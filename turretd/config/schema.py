@@ -224,8 +224,9 @@ class ControlConfig(_Base, kw_only=True):
                       "the rate the rate loop is commanded (the position law's and the reference's), "
                       "so an axis stuck short of its target gets the friction in the direction its "
                       "law asks for [choice]") = "reference"
-    friction_smoothing_rad_s: _f(gt=0, hi=1, desc="the friction fed forward is Coulomb·tanh(rate/this) "
-                                 "+ viscous·rate [rad/s]") = 3e-4
+    friction_smoothing_rad_s: _f(gt=0, hi=1, desc="the friction fed forward in joint mode is "
+                                 "Coulomb·tanh(rate/this) + viscous·rate (the LOS modes' own "
+                                 "friction feed-forward keeps 3e-4) [rad/s]") = 3e-4
     feedforward_delay_s: _f(0, 0.01, desc="cascade, pid and kalman-pi laws with the rate fed forward: "
                             "the feedback (the position law's error, the rate added to its command) "
                             "takes the reference of this long ago, the fed-forward currents the "
@@ -369,7 +370,8 @@ class LosConfig(_Base, kw_only=True):
     deck_rates_pull_hz: _f(gt=0, hi=10, desc="deck filter, with an INS that reports its rates: "
                            "its angles follow those rates and are pulled toward the reported "
                            "angles at this bandwidth; least error at σ_rate/σ_angle/2π "
-                           "(docs/frames.md) [Hz]; below a tenth of the INS's rate") = 2.0
+                           "(docs/frames.md); below a tenth of the INS's rate; none = the "
+                           "tracker's, min(2, INS rate/20) [Hz]") | None = None
     track_frame: _d(Literal["estimate", "geometric"], "the elevation frame a video tracker's report "
                     "is rebuilt in earth with: estimate: the INS+encoder frame turned onto the LOS "
                     "estimate (the gimbal gyros above the crossover: for gyros finer than the INS); "

@@ -11,8 +11,9 @@ Two structures:
   current, is added to the rate loop's output (inside its limit). With
   ``feedforward_delay_cycles`` the feedback (the position law's error and the rate fed
   forward to the rate loop) takes the reference of that many cycles ago, while the currents
-  fed forward take the present one: the load answers a current a cycle or so after it is
-  computed (the command's cycle, the current loop), and without the delay the feedback fights
+  fed forward take the present one (the inertia's; the friction's on the commanded rate holds
+  the delayed reference rate): the load answers a current a cycle or two after it is computed
+  (the command's cycle, the gyro's filter), and without the delay the feedback fights
   that lag (on geared-50kg's elevation a 0.1° move overshot by 0.16 mrad with the friction fed
   forward, or stuck 0.13 mrad short without it).
 
@@ -135,6 +136,9 @@ class AxisController:
         fb_reference, fb_rate = reference_rad, reference_rate_rad_s
         if self._delay:
             ring = self._delayed
+            if ring is not None and self.rate_loop.output != self.command:
+                ring = None    # something else drove the rate loop (a LOS mode, a stop ramp): the
+                               # references held are of before it
             if ring is None:   # (re)started: the reference has been this one all along
                 ring = self._delayed = [(reference_rad, reference_rate_rad_s)] * (self._delay + 1)
                 self._delay_at = 0

@@ -132,8 +132,23 @@ def build_axis_controller(axis: AxisConfig, period_s: float,
     return AxisController(structure, law, FeedbackFilter(alpha), rate_loop, feedforward, limit, inertia, friction,
                           adaptation, c.inner_anti_windup and kind in ("pid", "kalman-pi"),
                           axis.limits.accel_max_rad_s2 if c.approach_limit and kind in ("pid", "kalman-pi")
-                          and choice.limits else None, round(c.feedforward_delay_s / period_s),
+                          and choice.limits else None, feedforward_delay_cycles(axis, period_s),
                           c.friction_rate == "command")
+
+
+def deck_filter_bandwidths(turret) -> tuple[float, float]:
+    """(the deck filter's tracker bandwidth, its pull toward the angles with the INS's rates)
+    [Hz]: min(2, INS rate/20), and ``los.deck_rates_pull_hz`` where it is set."""
+    from turretd.config.schema import InsConfig
+    tracker = min(2.0, (turret.ins or InsConfig()).rate_hz / 20.0)
+    pull = turret.los.deck_rates_pull_hz
+    return tracker, tracker if pull is None else pull
+
+
+def feedforward_delay_cycles(axis: AxisConfig, period_s: float) -> int:
+    """``control.feedforward_delay_s`` in whole control periods, to the nearest (halves up: 1 ms
+    at 500 Hz is 1, not 0)."""
+    return int(math.floor(axis.control.feedforward_delay_s / period_s + 0.5))
 
 
 def inertia_adaptation(axis: AxisConfig, period_s: float, rate_loop: RatePI):
@@ -240,10 +255,11 @@ def build_los_loop(turret, az: AxisConfig, el: AxisConfig, rate_loops: tuple, pe
     from .los_estimate import LosEstimator
     from .los_loop import LosLoop
     ins, los = turret.ins or InsConfig(), turret.los
+    tracker_hz, pull_hz = deck_filter_bandwidths(turret)
     return LosLoop(build_los_axis(az, los, period_s, rate_loops[0]), build_los_axis(el, los, period_s, rate_loops[1]),
                    LosEstimator(los.crossover_rad_s, los.bias_gain_rad_s2,
                                 sample_crossover_rad_s=los.crossover_without_rates_rad_s),
-                   DeckAttitude(min(2.0, ins.rate_hz / 20.0), ins.rate_hz, los.deck_rates_pull_hz),
+                   DeckAttitude(tracker_hz, ins.rate_hz, pull_hz, max_gap_s=ins.stale_after_s),
                    (axis_rate_max_rad_s(az), axis_rate_max_rad_s(el)), los.zenith_margin_rad,
                    (friction_ff(az), friction_ff(el)) if feedforward else (None, None),
                    (inertia_ff(az), inertia_ff(el)), los.slow_path == "deck_now", los.rate_blend_rad_s)

@@ -31,11 +31,18 @@ TAU = 2.0 * math.pi
 
 
 class DeckAttitude:
-    __slots__ = ("omega", "omega_rates", "angles", "rates", "accels", "t_s", "samples", "with_rates")
+    __slots__ = ("omega", "omega_rates", "max_gap_s", "angles", "rates", "accels", "t_s", "samples", "with_rates")
 
-    def __init__(self, bandwidth_hz: float = 2.0, rate_hz: float = 100.0, rates_pull_hz: float | None = None):
+    def __init__(self, bandwidth_hz: float = 2.0, rate_hz: float = 100.0, rates_pull_hz: float | None = None,
+                 max_gap_s: float = 0.1):
         """``bandwidth_hz``: of the tracker at an INS of ``rate_hz``; ``rates_pull_hz``: with
-        the INS's own rates, the angles' pull toward the reported ones (None: ``bandwidth_hz``)."""
+        the INS's own rates, the angles' pull toward the reported ones (None: ``bandwidth_hz``);
+        ``max_gap_s``: the attitude is carried forward at most this far past the last capture,
+        and a sample after a longer gap starts the filter afresh from itself (the INS's
+        staleness: an outage neither extrapolates without limit nor leaves old rates in)."""
+        if not max_gap_s > 0:
+            raise ValueError(f"max_gap_s must be > 0, got {max_gap_s}")
+        self.max_gap_s = max_gap_s
         for what, hz in (("bandwidth", bandwidth_hz), ("rates pull", rates_pull_hz)):
             if hz is not None and not (0 < hz < rate_hz / 10):
                 raise ValueError(f"{what} {hz} Hz must be within (0, {rate_hz / 10}) Hz "
@@ -56,6 +63,10 @@ class DeckAttitude:
         if self.t_s is not None and captured_s <= self.t_s:
             return
         self.with_rates = rates is not None
+        if self.t_s is not None and captured_s - self.t_s > self.max_gap_s:
+            self.t_s = None    # after an outage: afresh from this sample
+            self.accels = [0.0, 0.0, 0.0]
+            self.rates = [0.0, 0.0, 0.0]
         if self.t_s is None:
             self.angles = [roll, pitch, yaw]
             if rates is not None:
@@ -64,8 +75,6 @@ class DeckAttitude:
             self.samples = 1
             return
         dt = captured_s - self.t_s
-        if dt <= 0.0:
-            return
         prev_yaw = self.angles[2]
         yaw = prev_yaw + math.remainder(yaw - prev_yaw, TAU)   # the nearest turn
         if rates is not None:
@@ -100,15 +109,20 @@ class DeckAttitude:
     def ready(self) -> bool:
         return self.samples >= 2
 
+    def fresh(self, t_s: float) -> bool:
+        """A capture within ``max_gap_s`` of ``t_s``: the attitude carried to it is the INS's."""
+        return self.t_s is not None and t_s - self.t_s <= self.max_gap_s
+
     def at(self, t_s: float) -> tuple[float, float, float]:
-        """(roll, pitch, yaw) at ``t_s``, carried from the last capture at its rates."""
-        dt = t_s - self.t_s if self.t_s is not None else 0.0
+        """(roll, pitch, yaw) at ``t_s``, carried from the last capture at its rates (at most
+        ``max_gap_s`` past it)."""
+        dt = min(t_s - self.t_s, self.max_gap_s) if self.t_s is not None else 0.0
         a, r, c = self.angles, self.rates, self.accels
         h = 0.5 * dt * dt
         return a[0] + r[0] * dt + c[0] * h, a[1] + r[1] * dt + c[1] * h, a[2] + r[2] * dt + c[2] * h
 
     def euler_rates(self, t_s: float) -> tuple[float, float, float]:
-        dt = t_s - self.t_s if self.t_s is not None else 0.0
+        dt = min(t_s - self.t_s, self.max_gap_s) if self.t_s is not None else 0.0
         r, c = self.rates, self.accels
         return r[0] + c[0] * dt, r[1] + c[1] * dt, r[2] + c[2] * dt
 

@@ -42,6 +42,9 @@ from .frames import Vec, apply_t, los_axis_accelerations
 from .los_estimate import LosEstimator, elevation_frame, small_angles
 
 
+BLEND_GAP_S = 0.02   # the rate blend starts afresh after a longer gap between observations
+
+
 @dataclass(frozen=True)
 class LosAxis:
     """One gimbal axis as the LOS loop drives it: its LOS position law (own gains) and the
@@ -160,8 +163,10 @@ class LosLoop:
         if est.u is None:   # from the INS's attitude: before it, there is no LOS to start from
             est.start(t, (r[0][0], r[1][0], r[2][0]), enc_az, enc_el)
         else:
+            # the slow part every cycle while the deck filter has the INS's rates and a fresh
+            # capture (a stale INS: the gyros alone, as the ins path between samples)
             est.propagate(t, r, gyro_el, gyro_az, ca * p + sa * q, enc_az, enc_el, dt,
-                          self.slow_every_cycle and self.deck.with_rates)
+                          self.slow_every_cycle and self.deck.with_rates and self.deck.fresh(t))
         self.frame = r
         if self.blend_rad_s is not None:
             self._blend_step(t, enc_az, enc_el, gyro_az, gyro_el, dt, (ca, sa), (p, q, rr))
@@ -170,13 +175,15 @@ class LosLoop:
     def _blend_step(self, t, enc_az, enc_el, gyro_az, gyro_el, dt, cs, deck_rates) -> None:
         """The low-passed difference of each gimbal frame's geometric inertial rate (the deck's
         rate about its axis, from the deck filter, plus its joint's rate, the encoder's
-        difference) and its gyro. A gap in the observations (more than 1.5 periods) starts it
-        afresh from the gyro alone."""
+        difference) and its gyro. A gap in the observations (over BLEND_GAP_S), a deck filter
+        without the INS's rates or without a fresh capture start it afresh from the gyro alone
+        (less its bias estimate)."""
         prev = self._blend_prev
         self._blend_prev = (t, enc_az, enc_el)
         span = t - prev[0] if prev is not None else 0.0
-        if not 0.0 < span <= 1.5 * dt:
-            self.blend = [0.0, 0.0]
+        if not (0.0 < span <= BLEND_GAP_S and self.deck.with_rates and self.deck.fresh(t)):
+            est = self.estimator
+            self.blend = [-est.bias_az, -est.bias_el]
             return
         ca, sa = cs
         p, q, rr = deck_rates

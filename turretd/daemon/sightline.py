@@ -206,6 +206,10 @@ class Sightline:
         for a in (self.az, self.el):
             if a is not None and a.lifecycle.state == ENABLED:
                 a.generator.hold(a.pos)
+                # the joint laws take over from where the axis is: their error, feedback filter
+                # and delayed references are of before the LOS mode (the rate loop's integral,
+                # the torque that holds the axis, goes on)
+                a.controller.resume()
         self.mode = JOINT
         self.currents = None
         self.event("mode", None, None, message)
