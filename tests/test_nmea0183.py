@@ -111,15 +111,17 @@ def test_stabilised_through_pashr_as_through_nmea_2000():
     """The same sea and seed, the INS's samples through $PASHR lines and back (the daemon's
     path for an NMEA 0183 INS: the angles only, no rates) or as NMEA 2000 gives them, both on
     the ``ins`` slow path; and the preset's ``deck_now`` path, which needs the INS's rates,
-    takes a sample without them that way, at its ``crossover_without_rates_rad_s``."""
+    takes a sample without them that way, at its ``crossover_without_rates_rad_s`` (and its
+    rate blend, which needs them too, stays off)."""
     import msgspec
 
     from turretd.analysis.los_run import LosSpec, stabilise_report
     from turretd.cli.los import offline_turret
     preset = offline_turret("geared-50kg", (), 5.5, 18.0, 135.0, 1)
     assert preset.los.slow_path == "deck_now"
-    cfg = msgspec.structs.replace(preset, los=msgspec.structs.replace(
-        preset.los, slow_path="ins", crossover_rad_s=preset.los.crossover_without_rates_rad_s))
+    cfg = msgspec.structs.replace(preset, los=msgspec.structs.replace(   # like for like: the rate
+        preset.los, slow_path="ins", crossover_rad_s=preset.los.crossover_without_rates_rad_s,  # blend, too,
+        crossover_without_rates_rad_s=None, rate_blend_rad_s=None))        # needs the INS's rates
     a = stabilise_report(cfg, LosSpec("stabilise", 12.0, warmup_s=5.0))
     b = stabilise_report(cfg, LosSpec("stabilise", 12.0, warmup_s=5.0, ins_protocol="nmea0183"))
     c = stabilise_report(preset, LosSpec("stabilise", 12.0, warmup_s=5.0, ins_protocol="nmea0183"))
