@@ -231,8 +231,8 @@ class ControlConfig(_Base, kw_only=True):
                             "the feedback (the position law's error, the rate added to its command) "
                             "takes the reference of this long ago, the fed-forward currents the "
                             "present one, so the feedback does not fight the lag of the load behind "
-                            "a current (the command's cycle, the current loop); whole control "
-                            "periods, rounded [s]") = 0.0
+                            "a current (the command's cycle, the gyro's filter); whole control "
+                            "periods, to the nearest (halves up) [s]") = 0.0
     inner_anti_windup: _d(bool, "cascade, pid and kalman-pi laws: while the rate loop's current is "
                           "at its limit, the position law's integral does not advance in that "
                           "direction [flag]") = True
@@ -360,8 +360,8 @@ class LosConfig(_Base, kw_only=True):
                   "crossover (the gyros then carry only the fastest part) [choice]") = "ins"
     crossover_without_rates_rad_s: _f(gt=0, hi=1000, desc="with slow_path = deck_now: the crossover "
                                       "of the ins slow path the estimate takes for an INS sample "
-                                      "without rates (NMEA 0183 $PASHR); none = crossover_rad_s "
-                                      "[rad/s]") | None = None
+                                      "without rates (NMEA 0183 $PASHR); needed with deck_now, refused "
+                                      "with ins [rad/s]") | None = None
     rate_blend_rad_s: _f(gt=0, hi=1000, desc="LOS modes: the axes' rate loops close on the gyros "
                          "above this and, below it, on each gimbal frame's geometric inertial rate "
                          "(the deck filter's deck rate about the axis plus the encoder's joint rate), "

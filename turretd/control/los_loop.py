@@ -182,8 +182,8 @@ class LosLoop:
         self._blend_prev = (t, enc_az, enc_el)
         span = t - prev[0] if prev is not None else 0.0
         if not (0.0 < span <= BLEND_GAP_S and self.deck.with_rates and self.deck.fresh(t)):
-            est = self.estimator
-            self.blend = [-est.bias_az, -est.bias_el]
+            est, b = self.estimator, self.blend
+            b[0], b[1] = -est.bias_az, -est.bias_el
             return
         ca, sa = cs
         p, q, rr = deck_rates
