@@ -6,10 +6,11 @@ host 2 (a simulator and a daemon each, recording; ``--turrets``, the goal's 4 by
 consoles on host 1: every path from a console to a turret goes through two routers. Phases, each beside its baseline in the same run:
 
 1. **no console**: the turrets alone for ``--phase-s``; each turret's loop lateness p99 (from
-   its own recording) is the baseline;
+   its own recording) is the baseline; then round trips (``status``, ``stop``) from host 1
+   with no console attached: the round trips' baseline;
 2. **consoles**: three consoles attached (t1, t3, t4) following the 1 kHz state of every axis,
-   and round trips (``status``, ``stop``) from host 1; lateness p99 again, its ratio to
-   phase 1, state cycles missing at the consoles;
+   at least ``--phase-s`` and for as long as the round trips again take; lateness p99 again, its ratio to phase 1, state cycles missing
+   at the consoles;
 3. **link cut**: host 1 off the ship network for ``--cut-s``; when each console reports it,
    how long after the link's return each is back, missed cycles and recording gaps on the
    turrets' hosts over the whole run.
@@ -63,20 +64,32 @@ def _window(recs, t0_ns: int, t1_ns: int) -> dict:
             "missed_cycles": w[-1][3] - w[0][3]}
 
 
+def _probe(net, turrets: dict, probes: int) -> dict:
+    """Round trips from the console host (:mod:`bench.fleet_probe`)."""
+    probe = subprocess.run(net.argv(CONSOLE_HOST, [sys.executable, "-m", "bench.fleet_probe", LOCAL, "alice",
+                                                   USERS["alice"], ",".join(turrets), str(probes)]),
+                           capture_output=True, text=True, timeout=600)
+    return json.loads(probe.stdout) if probe.returncode == 0 else {"error": probe.stderr[-500:]}
+
+
 def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200, n_turrets: int = 4,
-        n_consoles: int = 3, tcp_retries2: int | None = None) -> dict:
+        n_consoles: int = 3, tcp_retries2: int | None = None, sysctls: dict[str, str] | None = None) -> dict:
     """``tcp_retries2``: the hosts' net.ipv4.tcp_retries2 (None: the kernel's, 15): how many
-    retransmissions before TCP gives a silent connection up."""
+    retransmissions before TCP gives a silent connection up. ``sysctls``: more of the hosts'
+    kernel settings ({"net.ipv4.tcp_rto_max_ms": "1000"}: TCP retransmits a silent link at
+    least once a second, so it resumes within a second of the link's return)."""
     reason = unavailable()
     if reason:
         return {"skipped": reason}
     TURRETS = layout(n_turrets)
     ATTACHED = [list(TURRETS)[k % n_turrets] for k in range(n_consoles)]
     out: dict = {"turrets": TURRETS, "consoles_on": ATTACHED, "console_host": CONSOLE_HOST, "phase_s": phase_s,
-                 "cut_s": cut_s, "tcp_retries2": tcp_retries2}
+                 "cut_s": cut_s, "tcp_retries2": tcp_retries2, "sysctls": dict(sysctls or {})}
     with tempfile.TemporaryDirectory() as tmp, ShipNet(3) as net:
         if tcp_retries2 is not None:
             net.sysctl("net.ipv4.tcp_retries2", str(tcp_retries2))
+        for key, value in (sysctls or {}).items():
+            net.sysctl(key, value)
         fleet = Fleet(net, tmp, TURRETS, lost_after_s=None)
         try:
             _say(f"starting 3 routers, {n_turrets} simulators and {n_turrets} daemons")
@@ -86,15 +99,16 @@ def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200, n_turrets
             t_a = time.time_ns()
             time.sleep(phase_s)
             t_b = time.time_ns()
+            _say("phase 1: round trips, no console")
+            out["round_trips_alone"] = _probe(net, TURRETS, probes)
             _say("phase 2: three consoles, round trips")
-            consoles = [fleet.console(CONSOLE_HOST, "alice", t, duration_s=phase_s) for t in ATTACHED]
+            consoles = [fleet.console(CONSOLE_HOST, "alice", t) for t in ATTACHED]
             for c in consoles:
                 c.wait_for("attached", 60)
-            probe = subprocess.run(net.argv(CONSOLE_HOST, [sys.executable, "-m", "bench.fleet_probe", LOCAL, "alice",
-                                                           USERS["alice"], ",".join(TURRETS), str(probes)]),
-                                   capture_output=True, text=True, timeout=600)
-            out["round_trips"] = json.loads(probe.stdout) if probe.returncode == 0 else {"error": probe.stderr[-500:]}
-            summaries = [c.finish(timeout_s=phase_s + 60) for c in consoles]
+            t_b2 = time.time_ns()
+            out["round_trips"] = _probe(net, TURRETS, probes)   # the consoles follow all along
+            time.sleep(max(0.0, phase_s - (time.time_ns() - t_b2) / 1e9))
+            summaries = [c.finish(timeout_s=60) for c in consoles]
             t_c = time.time_ns()
             out["consoles"] = summaries
             _say(f"phase 3: the console host's link cut for {cut_s:g} s")
@@ -126,7 +140,7 @@ def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200, n_turrets
             recs = _loop_records(fleet, name)
             cycles = [r[1] for r in recs]
             gaps = sum(1 for a, b in zip(cycles, cycles[1:]) if b != a + 1)
-            base, with_c = _window(recs, t_a, t_b), _window(recs, t_b, t_c)
+            base, with_c = _window(recs, t_a, t_b), _window(recs, t_b2, t_c)
             cutw = _window(recs, t_cut_ns, t_cut_ns + int(cut_s * 1e9))
             ratio = (with_c.get("lateness_p99_us") / base["lateness_p99_us"]
                      if base.get("lateness_p99_us") and with_c.get("lateness_p99_us") else None)
@@ -141,12 +155,16 @@ def table(r: dict) -> str:
         return f"fleet benchmark skipped: {r['skipped']}"
     lines = [f"{len(r['turrets'])} turrets {r['turrets']} (name: host), {len(r['consoles_on'])} consoles on host 1 "
              f"(on {', '.join(r['consoles_on'])}) through two routers; {r['phase_s']:g} s a phase, a {r['cut_s']:g} s cut; tcp_retries2 "
-             f"{r.get('tcp_retries2') or 'the kernel default'}"]
-    rt = r.get("round_trips", {})
-    for verb in ("status", "stop"):
-        v = rt.get(verb, {})
-        lines.append(f"  {verb:<7} round trip: p50 {v.get('p50_ms')} ms, p99 {v.get('p99_ms')} ms, max "
-                     f"{v.get('max_ms')} ms over {v.get('n')} ({v.get('failed')} failed)   goal p99 <= 5 ms")
+             f"{r.get('tcp_retries2') or 'the kernel default'}"
+             + "".join(f"; {k} {v}" for k, v in r.get("sysctls", {}).items())]
+    for key, when in (("round_trips_alone", "no console"), ("round_trips", "3 consoles")):
+        rt = r.get(key, {})
+        if "error" in rt:
+            lines.append(f"  round trips, {when}: the probe failed: {rt['error']}")
+        for verb in ("status", "stop"):
+            v = rt.get(verb, {})
+            lines.append(f"  {verb:<7} round trip, {when:<10}: p50 {v.get('p50_ms')} ms, p99 {v.get('p99_ms')} ms, "
+                         f"max {v.get('max_ms')} ms over {v.get('n')} ({v.get('failed')} failed)   goal p99 <= 5 ms")
     for s in r.get("consoles", []):
         lines.append(f"  console on {s.get('turret')}: samples {s.get('samples')}, cycles missing "
                      f"{s.get('missing_cycles')}   goal 0")
@@ -171,9 +189,17 @@ def main(argv=None) -> int:
     ap.add_argument("--consoles", type=int, default=3)
     ap.add_argument("--tcp-retries2", type=int, default=None,
                     help="the hosts' net.ipv4.tcp_retries2 (default: the kernel's)")
+    ap.add_argument("--sysctl", action="append", default=[], metavar="KEY=VALUE",
+                    help="a kernel setting on every host, e.g. net.ipv4.tcp_rto_max_ms=1000 (repeatable)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    r = run(a.phase_s, a.cut_s, a.probes, a.turrets, a.consoles, a.tcp_retries2)
+    sysctls = {}
+    for item in a.sysctl:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip() or not value.strip():
+            ap.error(f"--sysctl {item!r}: expected KEY=VALUE, e.g. net.ipv4.tcp_rto_max_ms=1000")
+        sysctls[key.strip()] = value.strip()
+    r = run(a.phase_s, a.cut_s, a.probes, a.turrets, a.consoles, a.tcp_retries2, sysctls)
     print(json.dumps(r, indent=1) if a.json else table(r))
     return 0 if "skipped" not in r else 2
 

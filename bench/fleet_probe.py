@@ -1,6 +1,7 @@
 """Run on a console host by ``bench/fleet.py``: round trips through the routers, with the
 turretd client (one session, as a console keeps one): ``status`` and ``stop`` (a command the
-loop applies at its next cycle) to every turret named, ``--n`` each (az enabled first, so a ``stop`` is applied, not refused). Prints one JSON object."""
+loop applies at its next cycle), alternately, to every turret named in turn, ``n`` pairs (az
+enabled first, so a ``stop`` is applied, not refused). Prints one JSON object."""
 
 import json
 import sys
@@ -23,26 +24,30 @@ def main(endpoint: str, user: str, password: str, names: list[str], n: int) -> N
             c.request_to(t, "status", timeout=10.0)
             first.append(round(1e3 * (time.perf_counter() - t0), 3))
     out["warmup_ms"] = first
-    for verb in ("status", "stop"):
-        times, failed = [], 0
-        end = time.monotonic() + BUDGET_S
-        for k in range(n):
-            if time.monotonic() > end:
-                break
-            name = names[k % len(names)]
+    # status and stop alternate, so that both see the same load (the consoles start and end
+    # around the probe: measured one after the other, the second verb would see another machine)
+    times: dict[str, list[float]] = {"status": [], "stop": []}
+    failed = {"status": 0, "stop": 0}
+    end = time.monotonic() + BUDGET_S
+    for k in range(n):
+        if time.monotonic() > end:
+            break
+        name = names[k % len(names)]
+        for verb in ("status", "stop"):
             t0 = time.perf_counter()
             try:
                 r = c.request_to(name, verb, {"axis": "az"} if verb == "stop" else None, timeout=5.0)
                 if not r.get("ok"):
-                    failed += 1
+                    failed[verb] += 1
             except Exception:
-                failed += 1
+                failed[verb] += 1
                 continue
-            times.append(1e3 * (time.perf_counter() - t0))
+            times[verb].append(1e3 * (time.perf_counter() - t0))
             time.sleep(0.01)
-        times.sort()
-        q = lambda p: round(times[min(len(times) - 1, int(p * len(times)))], 3) if times else None
-        out[verb] = {"n": len(times), "failed": failed, "p50_ms": q(0.5), "p99_ms": q(0.99), "max_ms": q(1.0)}
+    for verb, ts in times.items():
+        ts.sort()
+        q = lambda p: round(ts[min(len(ts) - 1, int(p * len(ts)))], 3) if ts else None
+        out[verb] = {"n": len(ts), "failed": failed[verb], "p50_ms": q(0.5), "p99_ms": q(0.99), "max_ms": q(1.0)}
     for t in names:
         c.request_to(t, "disable", {"axis": "az"}, timeout=10.0)
     c.close()

@@ -139,3 +139,25 @@ def test_every_command_has_each_option_once_and_names_its_turret():
             named = next(p for p in cmd.params if "--name" in getattr(p, "opts", []))
             assert "--turret" in named.opts or "--turret" in opts, name
     assert live >= 10
+
+
+def test_a_router_linking_hosts_says_when_tcp_may_be_slow_to_resume_a_cut_link(tmp_path):
+    from turretd.cli.router import link_recovery_note
+    knob = tmp_path / "tcp_rto_max_ms"
+    ship = ["tcp/127.0.0.1:7446", "tls/10.77.0.1:7447"]
+    knob.write_text("120000\n")
+    note = link_recovery_note(ship, knob)
+    assert "120000" in note and "60-turretd.conf" in note
+    assert link_recovery_note(["tcp/127.0.0.1:7446", "tcp/[::1]:7447"], knob) is None   # this host only
+    knob.write_text("1000\n")
+    assert link_recovery_note(ship, knob) is None
+    assert "no net.ipv4.tcp_rto_max_ms" in link_recovery_note(ship, tmp_path / "absent")
+
+
+def test_the_shipped_sysctl_file_sets_what_the_router_checks():
+    from pathlib import Path
+
+    from turretd.cli.router import RTO_MAX_WANTED_MS
+    text = (Path(__file__).parent.parent / "systemd" / "sysctl.d" / "60-turretd.conf").read_text()
+    settings = [line for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")]
+    assert settings == [f"-net.ipv4.tcp_rto_max_ms = {RTO_MAX_WANTED_MS}"]

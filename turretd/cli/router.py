@@ -7,9 +7,33 @@ from __future__ import annotations
 
 import json
 import sys
-
+from pathlib import Path
 
 import click
+
+RTO_MAX_PATH = Path("/proc/sys/net/ipv4/tcp_rto_max_ms")
+RTO_MAX_WANTED_MS = 1000    # systemd/sysctl.d/60-turretd.conf
+
+
+def link_recovery_note(endpoints: list[str], path: Path = RTO_MAX_PATH) -> str | None:
+    """What to say where this router links to other hosts and TCP may be slow to resume a link
+    after an outage: the kernel's retransmission back-off (net.ipv4.tcp_rto_max_ms, default
+    120 s) decides when a link that was cut carries data again. None where all is well, or
+    where every endpoint is on this machine (loopback links are never cut)."""
+    from ..config.load import endpoint_host, is_loopback
+    if all(is_loopback(endpoint_host(e)) for e in endpoints):
+        return None
+    try:
+        value = int(path.read_text().strip())
+    except FileNotFoundError:
+        return ("this kernel has no net.ipv4.tcp_rto_max_ms (Linux 6.15 and later): after a link to another host "
+                "is cut, TCP's back-off may resume it only seconds after its return")
+    except (OSError, ValueError):
+        return None
+    if value <= RTO_MAX_WANTED_MS:
+        return None
+    return (f"net.ipv4.tcp_rto_max_ms is {value}: after a link to another host is cut, TCP's back-off may resume "
+            f"it only seconds after its return; systemd/sysctl.d/60-turretd.conf sets {RTO_MAX_WANTED_MS}")
 
 
 @click.command("router")
@@ -41,6 +65,9 @@ def router_cmd(config_path, listen, connect):
     except Exception as err:
         click.echo(f"turretd: error: the router could not open ({str(err).split(' at /')[0]})", err=True)
         sys.exit(2)
+    note = link_recovery_note([*cfg.listen, *cfg.connect])
+    if note:
+        click.echo(f"turretd router: note: {note}", err=True)
     try:
         click.echo(f"turretd router: ready, listening on {', '.join(cfg.listen)}"
                    + (f", connecting to {', '.join(cfg.connect)}" if cfg.connect else ""), nl=True)
