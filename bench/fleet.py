@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -64,6 +65,56 @@ def _window(recs, t0_ns: int, t1_ns: int) -> dict:
             "missed_cycles": w[-1][3] - w[0][3]}
 
 
+_TICK = os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_s(pid: int) -> float:
+    """CPU time [s] (user + system) of process ``pid`` so far; 0 once it has gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / _TICK
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with open(f"/proc/{pid}/task/{task}/children") as f:
+                out += [int(c) for c in f.read().split()]
+    except OSError:
+        pass
+    return out
+
+
+def _role(argv) -> str:
+    verb = next((a for a in argv if a in ("router", "sim", "run", "console")), "other")
+    return {"run": "daemon"}.get(verb, verb)
+
+
+def _cpu_by_role(fleet: Fleet) -> dict[str, float]:
+    """CPU time [s] of every process the fleet started, by role: router, sim, daemon (the loop's
+    process), telemetry (the daemon's children), console. The time of a process gone is lost."""
+    out: dict[str, float] = {}
+    for p in fleet.procs:
+        if p.poll() is not None:
+            continue
+        role = _role(p.args)
+        out[role] = out.get(role, 0.0) + _cpu_s(p.pid)
+        if role == "daemon":
+            out["telemetry"] = out.get("telemetry", 0.0) + sum(_cpu_s(c) for c in _children(p.pid))
+    return out
+
+
+def _cpu_share(before: dict, after: dict, seconds: float) -> dict:
+    """Each role's CPU over a window, in % of one core, and the machine's total in % of its cores."""
+    roles = {r: round(100 * (after.get(r, 0.0) - before.get(r, 0.0)) / seconds, 1) for r in after}
+    return {"percent_of_a_core": roles,
+            "percent_of_the_machine": round(sum(roles.values()) / (os.cpu_count() or 1), 1)}
+
+
 def _probe(net, turrets: dict, probes: int) -> dict:
     """Round trips from the console host (:mod:`bench.fleet_probe`)."""
     probe = subprocess.run(net.argv(CONSOLE_HOST, [sys.executable, "-m", "bench.fleet_probe", LOCAL, "alice",
@@ -73,7 +124,8 @@ def _probe(net, turrets: dict, probes: int) -> dict:
 
 
 def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200, n_turrets: int = 4,
-        n_consoles: int = 3, tcp_retries2: int | None = None, sysctls: dict[str, str] | None = None) -> dict:
+        n_consoles: int = 3, tcp_retries2: int | None = None, sysctls: dict[str, str] | None = None,
+        probe_alone: bool = True, router_nice: int = 0) -> dict:
     """``tcp_retries2``: the hosts' net.ipv4.tcp_retries2 (None: the kernel's, 15): how many
     retransmissions before TCP gives a silent connection up. ``sysctls``: more of the hosts'
     kernel settings ({"net.ipv4.tcp_rto_max_ms": "1000"}: TCP retransmits a silent link at
@@ -84,30 +136,36 @@ def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200, n_turrets
     TURRETS = layout(n_turrets)
     ATTACHED = [list(TURRETS)[k % n_turrets] for k in range(n_consoles)]
     out: dict = {"turrets": TURRETS, "consoles_on": ATTACHED, "console_host": CONSOLE_HOST, "phase_s": phase_s,
-                 "cut_s": cut_s, "tcp_retries2": tcp_retries2, "sysctls": dict(sysctls or {})}
+                 "cut_s": cut_s, "tcp_retries2": tcp_retries2, "sysctls": dict(sysctls or {}),
+                 "router_nice": router_nice}
     with tempfile.TemporaryDirectory() as tmp, ShipNet(3) as net:
         if tcp_retries2 is not None:
             net.sysctl("net.ipv4.tcp_retries2", str(tcp_retries2))
         for key, value in (sysctls or {}).items():
             net.sysctl(key, value)
-        fleet = Fleet(net, tmp, TURRETS, lost_after_s=None)
+        fleet = Fleet(net, tmp, TURRETS, lost_after_s=None, router_nice=router_nice)
         try:
             _say(f"starting 3 routers, {n_turrets} simulators and {n_turrets} daemons")
             fleet.start(ready_timeout_s=240)
             _say("phase 1: no console")
             time.sleep(3)
             t_a = time.time_ns()
+            cpu_a = _cpu_by_role(fleet)
             time.sleep(phase_s)
             t_b = time.time_ns()
-            _say("phase 1: round trips, no console")
-            out["round_trips_alone"] = _probe(net, TURRETS, probes)
+            out["cpu_no_console"] = _cpu_share(cpu_a, _cpu_by_role(fleet), (t_b - t_a) / 1e9)
+            if probe_alone:
+                _say("phase 1: round trips, no console")
+                out["round_trips_alone"] = _probe(net, TURRETS, probes)
             _say("phase 2: three consoles, round trips")
             consoles = [fleet.console(CONSOLE_HOST, "alice", t) for t in ATTACHED]
             for c in consoles:
                 c.wait_for("attached", 60)
             t_b2 = time.time_ns()
+            cpu_b = _cpu_by_role(fleet)
             out["round_trips"] = _probe(net, TURRETS, probes)   # the consoles follow all along
             time.sleep(max(0.0, phase_s - (time.time_ns() - t_b2) / 1e9))
+            out["cpu_consoles"] = _cpu_share(cpu_b, _cpu_by_role(fleet), (time.time_ns() - t_b2) / 1e9)
             summaries = [c.finish(timeout_s=60) for c in consoles]
             t_c = time.time_ns()
             out["consoles"] = summaries
@@ -156,7 +214,8 @@ def table(r: dict) -> str:
     lines = [f"{len(r['turrets'])} turrets {r['turrets']} (name: host), {len(r['consoles_on'])} consoles on host 1 "
              f"(on {', '.join(r['consoles_on'])}) through two routers; {r['phase_s']:g} s a phase, a {r['cut_s']:g} s cut; tcp_retries2 "
              f"{r.get('tcp_retries2') or 'the kernel default'}"
-             + "".join(f"; {k} {v}" for k, v in r.get("sysctls", {}).items())]
+             + "".join(f"; {k} {v}" for k, v in r.get("sysctls", {}).items())
+             + (f"; routers at nice {r['router_nice']}" if r.get("router_nice") else "")]
     for key, when in (("round_trips_alone", "no console"), ("round_trips", "3 consoles")):
         rt = r.get(key, {})
         if "error" in rt:
@@ -165,6 +224,12 @@ def table(r: dict) -> str:
             v = rt.get(verb, {})
             lines.append(f"  {verb:<7} round trip, {when:<10}: p50 {v.get('p50_ms')} ms, p99 {v.get('p99_ms')} ms, "
                          f"max {v.get('max_ms')} ms over {v.get('n')} ({v.get('failed')} failed)   goal p99 <= 5 ms")
+    for key, when in (("cpu_no_console", "no console"), ("cpu_consoles", "3 consoles")):
+        c = r.get(key)
+        if c:
+            roles = ", ".join(f"{k} {v:g}" for k, v in sorted(c["percent_of_a_core"].items()))
+            lines.append(f"  CPU, {when}: {c['percent_of_the_machine']:g} % of the machine ({roles}: % of a core, "
+                         f"all of a kind; the round trips' probe not counted)")
     for s in r.get("consoles", []):
         lines.append(f"  console on {s.get('turret')}: samples {s.get('samples')}, cycles missing "
                      f"{s.get('missing_cycles')}   goal 0")
@@ -191,6 +256,8 @@ def main(argv=None) -> int:
                     help="the hosts' net.ipv4.tcp_retries2 (default: the kernel's)")
     ap.add_argument("--sysctl", action="append", default=[], metavar="KEY=VALUE",
                     help="a kernel setting on every host, e.g. net.ipv4.tcp_rto_max_ms=1000 (repeatable)")
+    ap.add_argument("--router-nice", type=int, default=0, help="the routers' nice value (default 0)")
+    ap.add_argument("--no-probe-alone", action="store_true", help="no round trips before the consoles attach")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     sysctls = {}
@@ -199,7 +266,8 @@ def main(argv=None) -> int:
         if not eq or not key.strip() or not value.strip():
             ap.error(f"--sysctl {item!r}: expected KEY=VALUE, e.g. net.ipv4.tcp_rto_max_ms=1000")
         sysctls[key.strip()] = value.strip()
-    r = run(a.phase_s, a.cut_s, a.probes, a.turrets, a.consoles, a.tcp_retries2, sysctls)
+    r = run(a.phase_s, a.cut_s, a.probes, a.turrets, a.consoles, a.tcp_retries2, sysctls, not a.no_probe_alone,
+            a.router_nice)
     print(json.dumps(r, indent=1) if a.json else table(r))
     return 0 if "skipped" not in r else 2
 

@@ -36,8 +36,10 @@ def _toml(v) -> str:
 
 class Fleet:
     def __init__(self, net: ShipNet, directory, turrets: dict[str, int], lost_after_s: float | None = None,
-                 action: str = "hold", record: bool = True, state_rate_hz: float | None = None):
-        """``turrets``: {name: host index}."""
+                 action: str = "hold", record: bool = True, state_rate_hz: float | None = None,
+                 router_nice: int = 0):
+        """``turrets``: {name: host index}. ``router_nice``: the routers' nice value (as a unit's
+        ``Nice=`` would set it)."""
         self.net, self.dir, self.turrets = net, Path(directory), dict(turrets)
         self.procs: list[subprocess.Popen] = []
         self.daemons: dict[str, subprocess.Popen] = {}
@@ -75,6 +77,7 @@ class Fleet:
         self.config.write_text(text)
         self.lost_after_s, self.action, self.record = lost_after_s, action, record
         self.state_rate_hz = state_rate_hz
+        self.router_nice = router_nice
 
     # -- processes -------------------------------------------------------------------------
     def popen(self, k: int, argv: list[str], env: dict | None = None, **kw) -> subprocess.Popen:
@@ -87,7 +90,8 @@ class Fleet:
     def start(self, ready_timeout_s: float = 120.0) -> None:
         from .hil_demo import wait_until_ready
         for k, r in enumerate(self.routers):
-            p = self.popen(k, [*CLI, "router", "--config", str(self.dir / f"{r}.toml")])
+            nice = ["nice", "-n", str(self.router_nice)] if self.router_nice else []
+            p = self.popen(k, [*nice, *CLI, "router", "--config", str(self.dir / f"{r}.toml")])
             wait_until_ready(p, 60)
         for j, (name, k) in enumerate(self.turrets.items()):
             env = {"TURRETD__ZENOH__NAME": name, "TURRETD__ZENOH__CONNECT": json.dumps([LOCAL]),
