@@ -94,25 +94,39 @@ def _role(argv) -> str:
     return {"run": "daemon"}.get(verb, verb)
 
 
-def _cpu_by_role(fleet: Fleet) -> dict[str, float]:
-    """CPU time [s] of every process the fleet started, by role: router, sim, daemon (the loop's
-    process), telemetry (the daemon's children), console. The time of a process gone is lost."""
-    out: dict[str, float] = {}
+def _cpu_by_process(fleet: Fleet) -> dict[int, tuple[str, float]]:
+    """{pid: (role, CPU time [s])} of every live process the fleet started, by role: router,
+    sim, daemon (the loop's process), telemetry (the daemon's children), console."""
+    out: dict[int, tuple[str, float]] = {}
     for p in fleet.procs:
         if p.poll() is not None:
             continue
         role = _role(p.args)
-        out[role] = out.get(role, 0.0) + _cpu_s(p.pid)
+        out[p.pid] = (role, _cpu_s(p.pid))
         if role == "daemon":
-            out["telemetry"] = out.get("telemetry", 0.0) + sum(_cpu_s(c) for c in _children(p.pid))
+            for c in _children(p.pid):
+                out[c] = ("telemetry", _cpu_s(c))
     return out
 
 
 def _cpu_share(before: dict, after: dict, seconds: float) -> dict:
-    """Each role's CPU over a window, in % of one core, and the machine's total in % of its cores."""
-    roles = {r: round(100 * (after.get(r, 0.0) - before.get(r, 0.0)) / seconds, 1) for r in after}
-    return {"percent_of_a_core": roles,
-            "percent_of_the_machine": round(sum(roles.values()) / (os.cpu_count() or 1), 1)}
+    """Each role's CPU over a window, in % of one core, and the machine's total in % of the cores
+    this process may use. Per process: one that started in the window counts from 0; one that
+    ended in it is left out (its time is gone with it) and counted in ``gone``."""
+    roles: dict[str, float] = {}
+    for pid, (role, t1) in after.items():
+        t0 = before.get(pid, (role, 0.0))[1]
+        roles[role] = roles.get(role, 0.0) + max(0.0, t1 - t0)
+    roles = {r: round(100 * v / seconds, 1) for r, v in roles.items()}
+    cores = len(os.sched_getaffinity(0)) or 1
+    return {"percent_of_a_core": roles, "percent_of_the_machine": round(sum(roles.values()) / cores, 1),
+            "cores": cores, "gone": sum(1 for pid in before if pid not in after)}
+
+
+def _attach(consoles, turrets) -> None:
+    for c, t in zip(consoles, turrets):
+        if c.wait_for("attached", 60) is None:
+            _say(f"the console on {t} did not attach" + (" (it exited: see its summary)" if c.exited else ""))
 
 
 def _probe(net, turrets: dict, probes: int) -> dict:
@@ -150,29 +164,27 @@ def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200, n_turrets
             _say("phase 1: no console")
             time.sleep(3)
             t_a = time.time_ns()
-            cpu_a = _cpu_by_role(fleet)
+            cpu_a = _cpu_by_process(fleet)
             time.sleep(phase_s)
             t_b = time.time_ns()
-            out["cpu_no_console"] = _cpu_share(cpu_a, _cpu_by_role(fleet), (t_b - t_a) / 1e9)
+            out["cpu_no_console"] = _cpu_share(cpu_a, _cpu_by_process(fleet), (t_b - t_a) / 1e9)
             if probe_alone:
                 _say("phase 1: round trips, no console")
                 out["round_trips_alone"] = _probe(net, TURRETS, probes)
             _say("phase 2: three consoles, round trips")
             consoles = [fleet.console(CONSOLE_HOST, "alice", t) for t in ATTACHED]
-            for c in consoles:
-                c.wait_for("attached", 60)
+            _attach(consoles, ATTACHED)
             t_b2 = time.time_ns()
-            cpu_b = _cpu_by_role(fleet)
+            cpu_b = _cpu_by_process(fleet)
             out["round_trips"] = _probe(net, TURRETS, probes)   # the consoles follow all along
             time.sleep(max(0.0, phase_s - (time.time_ns() - t_b2) / 1e9))
-            out["cpu_consoles"] = _cpu_share(cpu_b, _cpu_by_role(fleet), (time.time_ns() - t_b2) / 1e9)
+            t_c = time.time_ns()   # before the consoles leave
+            out["cpu_consoles"] = _cpu_share(cpu_b, _cpu_by_process(fleet), (t_c - t_b2) / 1e9)
             summaries = [c.finish(timeout_s=60) for c in consoles]
-            t_c = time.time_ns()
             out["consoles"] = summaries
             _say(f"phase 3: the console host's link cut for {cut_s:g} s")
             consoles = [fleet.console(CONSOLE_HOST, "alice", t) for t in ATTACHED]
-            for c in consoles:
-                c.wait_for("attached", 60)
+            _attach(consoles, ATTACHED)
             time.sleep(3)
             t_cut = time.monotonic()
             t_cut_ns = time.time_ns()
@@ -217,22 +229,31 @@ def table(r: dict) -> str:
              + "".join(f"; {k} {v}" for k, v in r.get("sysctls", {}).items())
              + (f"; routers at nice {r['router_nice']}" if r.get("router_nice") else "")]
     for key, when in (("round_trips_alone", "no console"), ("round_trips", "3 consoles")):
-        rt = r.get(key, {})
+        if key not in r:
+            continue
+        rt = r[key]
         if "error" in rt:
             lines.append(f"  round trips, {when}: the probe failed: {rt['error']}")
         for verb in ("status", "stop"):
             v = rt.get(verb, {})
             lines.append(f"  {verb:<7} round trip, {when:<10}: p50 {v.get('p50_ms')} ms, p99 {v.get('p99_ms')} ms, "
-                         f"max {v.get('max_ms')} ms over {v.get('n')} ({v.get('failed')} failed)   goal p99 <= 5 ms")
+                         f"max {v.get('max_ms')} ms over {v.get('n')} ({v.get('failed')} failed, timed as they took)"
+                         + (" (under 100: p99 is the maximum)" if (v.get("n") or 0) < 100 else "") + "   goal p99 <= 5 ms")
     for key, when in (("cpu_no_console", "no console"), ("cpu_consoles", "3 consoles")):
         c = r.get(key)
         if c:
             roles = ", ".join(f"{k} {v:g}" for k, v in sorted(c["percent_of_a_core"].items()))
-            lines.append(f"  CPU, {when}: {c['percent_of_the_machine']:g} % of the machine ({roles}: % of a core, "
-                         f"all of a kind; the round trips' probe not counted)")
+            lines.append(f"  CPU, {when}: {c['percent_of_the_machine']:g} % of the machine's {c.get('cores', '?')} cores "
+                         f"({roles}: % of a core, all of a kind; the round trips' probe not counted"
+                         + (f"; {c['gone']} processes ended meanwhile, not counted" if c.get("gone") else "") + ")")
     for s in r.get("consoles", []):
+        if "error" in s:
+            lines.append(f"  a console: {s['error'].strip()[-300:]}")
+            continue
+        seen, lost = sum(s.get("samples", {}).values()), sum(s.get("missing_cycles", {}).values())
+        share = f" ({100 * lost / (seen + lost):.2g} % of its {s.get('t_s', 0):.0f} s)" if seen + lost else ""
         lines.append(f"  console on {s.get('turret')}: samples {s.get('samples')}, cycles missing "
-                     f"{s.get('missing_cycles')}   goal 0")
+                     f"{s.get('missing_cycles')}{share}   goal 0")
     for name, l in r.get("loops", {}).items():
         lines.append(f"  {name}: lateness p99 {l['no_console'].get('lateness_p99_us')} µs alone, "
                      f"{l['consoles'].get('lateness_p99_us')} µs with consoles (x{l['p99_ratio']}, goal <= 1.1); "
@@ -265,6 +286,10 @@ def main(argv=None) -> int:
         key, eq, value = item.partition("=")
         if not eq or not key.strip() or not value.strip():
             ap.error(f"--sysctl {item!r}: expected KEY=VALUE, e.g. net.ipv4.tcp_rto_max_ms=1000")
+        if not key.strip().startswith("net."):   # only net.* is per namespace: others would change this machine
+            ap.error(f"--sysctl {item!r}: only net.* keys (per network namespace: the hosts' own)")
+        if key.strip() in sysctls:
+            ap.error(f"--sysctl {key.strip()!r} given twice")
         sysctls[key.strip()] = value.strip()
     r = run(a.phase_s, a.cut_s, a.probes, a.turrets, a.consoles, a.tcp_retries2, sysctls, not a.no_probe_alone,
             a.router_nice)

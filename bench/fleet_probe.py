@@ -11,7 +11,7 @@ from turretd.telemetry.client import Client
 
 
 WARMUP = 3       # status requests to each turret before the measured ones
-BUDGET_S = 60.0   # each verb's requests stop after this long (a starved machine answers slowly)
+BUDGET_S = 60.0   # the requests stop after this long, both verbs together (a starved machine answers slowly)
 
 
 def main(endpoint: str, user: str, password: str, names: list[str], n: int) -> None:
@@ -39,14 +39,14 @@ def main(endpoint: str, user: str, password: str, names: list[str], n: int) -> N
                 r = c.request_to(name, verb, {"axis": "az"} if verb == "stop" else None, timeout=5.0)
                 if not r.get("ok"):
                     failed[verb] += 1
-            except Exception:
-                failed[verb] += 1
-                continue
+            except Exception:   # no answer within the timeout: timed all the same (the quantiles
+                failed[verb] += 1  # would otherwise leave out the slowest)
             times[verb].append(1e3 * (time.perf_counter() - t0))
             time.sleep(0.01)
     for verb, ts in times.items():
         ts.sort()
         q = lambda p: round(ts[min(len(ts) - 1, int(p * len(ts)))], 3) if ts else None
+        # n: every request, failed or not (a failed one is in the quantiles with the time it took)
         out[verb] = {"n": len(ts), "failed": failed[verb], "p50_ms": q(0.5), "p99_ms": q(0.99), "max_ms": q(1.0)}
     for t in names:
         c.request_to(t, "disable", {"axis": "az"}, timeout=10.0)

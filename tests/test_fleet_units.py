@@ -149,6 +149,7 @@ def test_a_router_linking_hosts_says_when_tcp_may_be_slow_to_resume_a_cut_link(t
     note = link_recovery_note(ship, knob)
     assert "120000" in note and "60-turretd.conf" in note
     assert link_recovery_note(["tcp/127.0.0.1:7446", "tcp/[::1]:7447"], knob) is None   # this host only
+    assert link_recovery_note(["tcp/127.0.0.1:7446", "udp/10.77.0.1:7447"], knob) is None   # no TCP beyond it
     knob.write_text("1000\n")
     assert link_recovery_note(ship, knob) is None
     assert "no net.ipv4.tcp_rto_max_ms" in link_recovery_note(ship, tmp_path / "absent")

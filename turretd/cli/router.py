@@ -19,21 +19,22 @@ def link_recovery_note(endpoints: list[str], path: Path = RTO_MAX_PATH) -> str |
     """What to say where this router links to other hosts and TCP may be slow to resume a link
     after an outage: the kernel's retransmission back-off (net.ipv4.tcp_rto_max_ms, default
     120 s) decides when a link that was cut carries data again. None where all is well, or
-    where every endpoint is on this machine (loopback links are never cut)."""
+    where no TCP endpoint (tcp/, tls/) leaves this machine (loopback links are never cut)."""
     from ..config.load import endpoint_host, is_loopback
-    if all(is_loopback(endpoint_host(e)) for e in endpoints):
-        return None
+    if all(is_loopback(endpoint_host(e)) for e in endpoints if e.split("/", 1)[0] in ("tcp", "tls")):
+        return None   # no TCP link beyond this machine
     try:
         value = int(path.read_text().strip())
     except FileNotFoundError:
-        return ("this kernel has no net.ipv4.tcp_rto_max_ms (Linux 6.15 and later): after a link to another host "
-                "is cut, TCP's back-off may resume it only seconds after its return")
+        return ("this kernel has no net.ipv4.tcp_rto_max_ms (it exists from Linux 6.15): after a link to another "
+                "host is cut, TCP's back-off may resume it only seconds after its return")
     except (OSError, ValueError):
         return None
     if value <= RTO_MAX_WANTED_MS:
         return None
     return (f"net.ipv4.tcp_rto_max_ms is {value}: after a link to another host is cut, TCP's back-off may resume "
-            f"it only seconds after its return; systemd/sysctl.d/60-turretd.conf sets {RTO_MAX_WANTED_MS}")
+            f"it only seconds after its return; systemd/sysctl.d/60-turretd.conf sets {RTO_MAX_WANTED_MS} (then "
+            f"restart the router)")
 
 
 @click.command("router")

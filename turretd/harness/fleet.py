@@ -180,6 +180,11 @@ class ConsoleProc:
             item = (time.monotonic(), ev)
             self.events.append(item)
             self.lines.put(item)
+        self.lines.put(None)   # it has exited: no event will come
+
+    @property
+    def exited(self) -> bool:
+        return self.proc.poll() is not None
 
     def wait_for(self, event: str, timeout_s: float) -> tuple[float, dict] | None:
         end = time.monotonic() + timeout_s
@@ -188,9 +193,13 @@ class ConsoleProc:
             if left <= 0:
                 return None
             try:
-                t, ev = self.lines.get(timeout=left)
+                item = self.lines.get(timeout=left)
             except queue.Empty:
                 return None
+            if item is None:   # exited: none will come (and none for the next wait either)
+                self.lines.put(None)
+                return None
+            t, ev = item
             if ev.get("event") == event:
                 return t, ev
 
