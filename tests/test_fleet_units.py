@@ -162,3 +162,26 @@ def test_the_shipped_sysctl_file_sets_what_the_router_checks():
     text = (Path(__file__).parent.parent / "systemd" / "sysctl.d" / "60-turretd.conf").read_text()
     settings = [line for line in text.splitlines() if line.strip() and not line.lstrip().startswith("#")]
     assert settings == [f"-net.ipv4.tcp_rto_max_ms = {RTO_MAX_WANTED_MS}"]
+
+
+def test_turretd_router_prints_the_note_at_start(tmp_path, monkeypatch):
+    import zenoh
+    from click.testing import CliRunner
+
+    import turretd.cli.router as router
+    _write(tmp_path, "users.txt", "alice:a\n")
+    _write(tmp_path, "pw", "secret\n")
+    knob = _write(tmp_path, "tcp_rto_max_ms", "120000\n")
+    monkeypatch.setattr(router, "RTO_MAX_PATH", knob)
+
+    def refuse(cfg):
+        raise RuntimeError("not opened in this test")
+    monkeypatch.setattr(zenoh, "open", refuse)
+    linked = _write(tmp_path, "r.toml", 'listen = ["tcp/127.0.0.1:7446", "tls/10.0.0.5:7447"]\n'
+                    'allow_non_loopback = true\ntls = { ca = "pw", certificate = "pw", private_key = "pw" }\n'
+                    '[access]\nusers_file = "users.txt"\noperators = ["alice"]\n')
+    result = CliRunner().invoke(router.router_cmd, ["--config", str(linked)])
+    assert result.exit_code == 2 and "note: net.ipv4.tcp_rto_max_ms is 120000" in result.output
+    local = _write(tmp_path, "l.toml", 'listen = ["tcp/127.0.0.1:7446"]\n')
+    result = CliRunner().invoke(router.router_cmd, ["--config", str(local)])
+    assert result.exit_code == 2 and "note:" not in result.output and "could not open" in result.output

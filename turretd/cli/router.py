@@ -61,14 +61,14 @@ def router_cmd(config_path, listen, connect):
     zc.insert_json5("connect/retry", json.dumps({"period_init_ms": ms, "period_max_ms": ms,
                                                  "period_increase_factor": 1.0}))
     zc.insert_json5("connect/timeout_ms", str(2 * ms))
+    note = link_recovery_note([*cfg.listen, *cfg.connect], RTO_MAX_PATH)
+    if note:
+        click.echo(f"turretd router: note: {note}", err=True)
     try:
         session = zenoh.open(zc)
     except Exception as err:
         click.echo(f"turretd: error: the router could not open ({str(err).split(' at /')[0]})", err=True)
         sys.exit(2)
-    note = link_recovery_note([*cfg.listen, *cfg.connect])
-    if note:
-        click.echo(f"turretd router: note: {note}", err=True)
     try:
         click.echo(f"turretd router: ready, listening on {', '.join(cfg.listen)}"
                    + (f", connecting to {', '.join(cfg.connect)}" if cfg.connect else ""), nl=True)
