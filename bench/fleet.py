@@ -8,9 +8,10 @@ consoles on host 1: every path from a console to a turret goes through two route
 1. **no console**: the turrets alone for ``--phase-s``; each turret's loop lateness p99 (from
    its own recording) is the baseline; then round trips (``status``, ``stop``) from host 1
    with no console attached: the round trips' baseline;
-2. **consoles**: three consoles attached (t1, t3, t4) following the 1 kHz state of every axis,
-   at least ``--phase-s`` and for as long as the round trips again take; lateness p99 again, its ratio to phase 1, state cycles missing
-   at the consoles;
+2. **consoles**: three consoles attached (to t1, t2, t3 in turn; round the turrets again where
+   there are fewer) following the 1 kHz state of every axis, for ``--phase-s`` or as long as
+   the round trips again take; lateness p99 again, its ratio to phase 1, state cycles missing
+   at the consoles, CPU by role in both phases;
 3. **link cut**: host 1 off the ship network for ``--cut-s``; when each console reports it,
    how long after the link's return each is back, missed cycles and recording gaps on the
    turrets' hosts over the whole run.
@@ -96,7 +97,8 @@ def _role(argv) -> str:
 
 def _cpu_by_process(fleet: Fleet) -> dict[int, tuple[str, float]]:
     """{pid: (role, CPU time [s])} of every live process the fleet started, by role: router,
-    sim, daemon (the loop's process), telemetry (the daemon's children), console."""
+    sim, daemon (the loop's process), telemetry (the daemon's children: the telemetry process,
+    and multiprocessing's resource tracker, which is idle), console."""
     out: dict[int, tuple[str, float]] = {}
     for p in fleet.procs:
         if p.poll() is not None:
@@ -143,7 +145,8 @@ def run(phase_s: float = 20.0, cut_s: float = 10.0, probes: int = 200, n_turrets
     """``tcp_retries2``: the hosts' net.ipv4.tcp_retries2 (None: the kernel's, 15): how many
     retransmissions before TCP gives a silent connection up. ``sysctls``: more of the hosts'
     kernel settings ({"net.ipv4.tcp_rto_max_ms": "1000"}: TCP retransmits a silent link at
-    least once a second, so it resumes within a second of the link's return)."""
+    least once a second, so it resumes within a second of the link's return, and gives it up
+    after about 14 s of silence)."""
     reason = unavailable()
     if reason:
         return {"skipped": reason}

@@ -15,12 +15,14 @@ RTO_MAX_PATH = Path("/proc/sys/net/ipv4/tcp_rto_max_ms")
 RTO_MAX_WANTED_MS = 1000    # systemd/sysctl.d/60-turretd.conf
 
 
-def link_recovery_note(endpoints: list[str], path: Path = RTO_MAX_PATH) -> str | None:
+def link_recovery_note(endpoints: list[str], path: Path | None = None) -> str | None:
     """What to say where this router links to other hosts and TCP may be slow to resume a link
     after an outage: the kernel's retransmission back-off (net.ipv4.tcp_rto_max_ms, default
     120 s) decides when a link that was cut carries data again. None where all is well, or
-    where no TCP endpoint (tcp/, tls/) leaves this machine (loopback links are never cut)."""
+    where no TCP endpoint (tcp/, tls/) leaves this machine (loopback links are never cut).
+    ``path``: the kernel's setting (default :data:`RTO_MAX_PATH`)."""
     from ..config.load import endpoint_host, is_loopback
+    path = RTO_MAX_PATH if path is None else path
     if all(is_loopback(endpoint_host(e)) for e in endpoints if e.split("/", 1)[0] in ("tcp", "tls")):
         return None   # no TCP link beyond this machine
     try:
@@ -61,7 +63,7 @@ def router_cmd(config_path, listen, connect):
     zc.insert_json5("connect/retry", json.dumps({"period_init_ms": ms, "period_max_ms": ms,
                                                  "period_increase_factor": 1.0}))
     zc.insert_json5("connect/timeout_ms", str(2 * ms))
-    note = link_recovery_note([*cfg.listen, *cfg.connect], RTO_MAX_PATH)
+    note = link_recovery_note([*cfg.listen, *cfg.connect])
     if note:
         click.echo(f"turretd router: note: {note}", err=True)
     try:
